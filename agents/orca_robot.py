@@ -1,0 +1,92 @@
+"""The ORCA robot baseline (SPEC sections 1 and 3): ORCA from the robot's own observation.
+
+The robot runs the same RVO2-equivalent kernel as the ORCA crowd, on the rotated joint state it
+observes (ORCA is invariant under rotation, so working in the robot-centred frame is exact):
+its own position (the origin), velocity, radius, goal (at ``(d_goal, 0)``) and preferred speed,
+and each human's relative position, velocity and radius. Its output is a velocity in that same
+frame, which is what the environment's ``"velocity"`` kinematics takes.
+
+Parameters: SPEC's ORCA values (neighbour distance 10 m, 10 neighbours, horizon 5 s, radius
+margin 0.01 m) plus ``safety_space_m`` = 0.2 m. ``safety_on`` says where the safety space goes:
+``"humans"`` (default, SPEC: added to the humans' radii) or ``"both"`` (the CrowdNav code adds it
+to every radius of the robot's ORCA simulation, the robot's own included).
+
+The robot is meant for scenarios where it is invisible: the humans do not react to it, so all
+the avoiding is its own.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from crowdnav_mz.policies.base import NEIGHBOR_DIM, SELF_DIM
+from crowdnav_mz.policies.orca import ORCA, orca_from_obs
+
+ROBOT_OBS_DIM = 9
+HUMAN_DIM = 5
+
+
+class ORCARobot:
+    """ORCA acting from the robot observation; ``act(obs)`` returns an observation-frame velocity."""
+
+    name = "orca"
+    kinematics = "velocity"
+
+    def __init__(self, *, time_step_s: float = 0.25, safety_space_m: float = 0.2,
+                 safety_on: str = "humans", **orca_params: Any) -> None:
+        if safety_on not in ("humans", "both"):
+            raise ValueError(f"safety_on must be 'humans' or 'both', got {safety_on!r}")
+        # Validation of every ORCA parameter lives in the ORCA class.
+        self._orca = ORCA(time_step_s=time_step_s, safety_space_m=safety_space_m, **orca_params)
+        self.safety_on = safety_on
+
+    def bind(self, env: Any) -> None:
+        """Take the time step of the environment the robot will act in."""
+        self._orca.time_step_s = float(env.dt)
+
+    def reset(self, seed: int | None = None) -> None:
+        """ORCA is deterministic; nothing to reset."""
+
+    def joint_state_rows(self, obs: np.ndarray) -> np.ndarray:
+        """The robot observation(s) ``(B, 9 + 5n)`` rewritten in the human-observation layout
+        ``(B, 8 + 7n)`` of :mod:`crowdnav_mz.policies.base` (own state, then the humans)."""
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
+        extra = obs.shape[1] - ROBOT_OBS_DIM
+        if extra < 0 or extra % HUMAN_DIM:
+            raise ValueError(f"a robot observation has 9 + 5n entries, got {obs.shape[1]}")
+        n = extra // HUMAN_DIM
+        b = obs.shape[0]
+        rows = np.zeros((b, SELF_DIM + NEIGHBOR_DIM * n), np.float32)
+        r_robot = obs[:, 4]
+        rows[:, 2:4] = obs[:, 2:4]
+        rows[:, 4] = r_robot
+        rows[:, 5] = obs[:, 5]          # goal at (d_goal, 0) in the robot frame
+        rows[:, 7] = obs[:, 7]
+        humans = obs[:, ROBOT_OBS_DIM:].reshape(b, n, HUMAN_DIM)
+        slots = rows[:, SELF_DIM:].reshape(b, n, NEIGHBOR_DIM)
+        slots[..., 0:4] = humans[..., 0:4]
+        slots[..., 4] = humans[..., 4] - r_robot[:, None]
+        if self.safety_on == "humans":
+            slots[..., 4] += self._orca.safety_space_m
+        slots[..., 6] = 1.0
+        return rows
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Velocity ``(2,)`` (or ``(B, 2)`` for a batch) in the observation frame."""
+        single = np.ndim(obs) == 1
+        rows = self.joint_state_rows(obs)
+        o = self._orca
+        own_safety = o.safety_space_m if self.safety_on == "both" else 0.0
+        if self.safety_on == "both":
+            # The kernel inflates every radius (own and neighbours') by margin + safety.
+            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
+                              o.time_horizon_s, o.radius_margin_m, own_safety, o._max_speed_arg)
+        else:
+            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
+                              o.time_horizon_s, o.radius_margin_m, 0.0, o._max_speed_arg)
+        return v[0] if single else v
+
+    def params(self) -> dict[str, Any]:
+        return {**self._orca.params(), "safety_on": self.safety_on}

@@ -1,0 +1,48 @@
+"""crowdnav-mz: a PettingZoo crowd-navigation suite (robot and humans as parallel agents).
+
+Entry points, in PettingZoo's convention::
+
+    import crowdnav_mz
+    env = crowdnav_mz.parallel_env(scenario="complex")      # ParallelEnv
+    aec = crowdnav_mz.env(scenario="complex")               # AEC view (parallel_to_aec)
+    crowd = crowdnav_mz.policies.make("orca")               # a crowd model
+    robot_env = crowdnav_mz.make_robot_env("complex", humans="orca")   # gymnasium.Env
+
+Importing the package (and building environments) does not import torch.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from crowdnav_mz import policies
+from crowdnav_mz.env import CrowdNavParallelEnv
+from crowdnav_mz.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
+
+__version__ = "0.1.0"
+
+raw_env = CrowdNavParallelEnv
+
+
+def parallel_env(scenario: str | Scenario = "complex", **options: Any) -> CrowdNavParallelEnv:
+    """The crowd-navigation ``ParallelEnv`` (see :class:`CrowdNavParallelEnv` for the contract)."""
+    return CrowdNavParallelEnv(scenario, **options)
+
+
+def env(scenario: str | Scenario = "complex", **options: Any):
+    """The AEC view of :func:`parallel_env`, through PettingZoo's ``parallel_to_aec``."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, **options))
+
+
+def make_robot_env(scenario: str | Scenario = "complex", humans: Any = None, **options: Any):
+    """A single-robot ``gymnasium.Env`` whose humans are driven by a crowd model
+    (``humans``: a name, ``"module:Class"`` or a policy object; default the scenario's)."""
+    from crowdnav_mz.wrappers import RobotEnv
+
+    return RobotEnv(scenario, humans=humans, **options)
+
+
+__all__ = ["CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios", "env",
+           "load_scenario", "make_robot_env", "parallel_env", "policies", "raw_env"]

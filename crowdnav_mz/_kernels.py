@@ -1,0 +1,159 @@
+"""Compiled (numba) kernels of one environment step: integration, closest approaches, goal
+distances and both observation layouts. Pure functions on arrays; the environment does the
+bookkeeping in Python around one call of each.
+
+Agent 0 is the robot, agents ``1…n`` the humans; the layouts are documented in
+:mod:`crowdnav_mz.env` (robot) and :mod:`crowdnav_mz.policies.base` (humans).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def first_bad_velocity(v: np.ndarray, limit: np.ndarray) -> int:
+    """Index of the first row of ``v`` that is non-finite or has a component beyond ``±limit``,
+    or -1 when all rows are valid."""
+    for i in range(v.shape[0]):
+        for k in range(2):
+            x = v[i, k]
+            if not math.isfinite(x) or abs(x) > limit[i]:
+                return i
+    return -1
+
+
+@_jit
+def limit_speed(v: np.ndarray, v_max: np.ndarray) -> None:
+    """Scale rows of ``v`` longer than ``v_max`` down to ``v_max`` (in place)."""
+    for i in range(v.shape[0]):
+        s = math.hypot(v[i, 0], v[i, 1])
+        if s > v_max[i]:
+            f = v_max[i] / s
+            v[i, 0] *= f
+            v[i, 1] *= f
+
+
+@_jit
+def advance(pos, vel, radius, dt, robot_goal, human_goals, new_pos, d_robot, h_gap,
+            h_goal_before, h_goal_after):
+    """One kinematic step, ``new_pos = pos + vel·dt``, and the step's distances.
+
+    Writes ``d_robot[i]``: closest surface distance robot–human ``i`` during the step under linear
+    relative motion (``τ* = clip(−Δp·Δv/|Δv|², 0, dt)``); ``h_gap[i]``: smallest end-of-step
+    surface distance from human ``i`` to another human (inf with one human);
+    ``h_goal_before/after[i]``: human ``i``'s distance to its goal. Returns the robot's goal
+    distance before and after.
+    """
+    n_all = pos.shape[0]
+    n = n_all - 1
+    for a in range(n_all):
+        new_pos[a, 0] = pos[a, 0] + vel[a, 0] * dt
+        new_pos[a, 1] = pos[a, 1] + vel[a, 1] * dt
+    for i in range(n):
+        a = i + 1
+        dpx = pos[a, 0] - pos[0, 0]
+        dpy = pos[a, 1] - pos[0, 1]
+        dvx = vel[a, 0] - vel[0, 0]
+        dvy = vel[a, 1] - vel[0, 1]
+        vv = dvx * dvx + dvy * dvy
+        tau = 0.0
+        if vv > 0.0:
+            tau = -(dpx * dvx + dpy * dvy) / vv
+            tau = min(max(tau, 0.0), dt)
+        cx = dpx + dvx * tau
+        cy = dpy + dvy * tau
+        d_robot[i] = math.sqrt(cx * cx + cy * cy) - radius[0] - radius[a]
+        h_goal_before[i] = math.hypot(human_goals[i, 0] - pos[a, 0], human_goals[i, 1] - pos[a, 1])
+        h_goal_after[i] = math.hypot(human_goals[i, 0] - new_pos[a, 0],
+                                     human_goals[i, 1] - new_pos[a, 1])
+        h_gap[i] = np.inf
+    for i in range(n):
+        a = i + 1
+        for j in range(i + 1, n):
+            b = j + 1
+            g = math.hypot(new_pos[b, 0] - new_pos[a, 0], new_pos[b, 1] - new_pos[a, 1]) \
+                - radius[a] - radius[b]
+            if g < h_gap[i]:
+                h_gap[i] = g
+            if g < h_gap[j]:
+                h_gap[j] = g
+    before = math.hypot(robot_goal[0] - pos[0, 0], robot_goal[1] - pos[0, 1])
+    after = math.hypot(robot_goal[0] - new_pos[0, 0], robot_goal[1] - new_pos[0, 1])
+    return before, after
+
+
+@_jit
+def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pref, robot_v_pref,
+            robot_visible, robot_obs, human_obs):
+    """Fill the robot observation ``(9 + 5n,)`` and the human observations ``(n, 8 + 7n)``."""
+    n = pos.shape[0] - 1
+    gx = robot_goal[0] - pos[0, 0]
+    gy = robot_goal[1] - pos[0, 1]
+    rot = math.atan2(gy, gx)
+    c = math.cos(rot)
+    s = math.sin(rot)
+    robot_obs[0] = 0.0
+    robot_obs[1] = 0.0
+    robot_obs[2] = vel[0, 0] * c + vel[0, 1] * s
+    robot_obs[3] = -vel[0, 0] * s + vel[0, 1] * c
+    robot_obs[4] = radius[0]
+    robot_obs[5] = math.sqrt(gx * gx + gy * gy)
+    robot_obs[6] = 0.0
+    robot_obs[7] = robot_v_pref
+    th = robot_heading - rot
+    robot_obs[8] = (th + math.pi) % (2.0 * math.pi) - math.pi
+    for i in range(n):
+        a = i + 1
+        rx = pos[a, 0] - pos[0, 0]
+        ry = pos[a, 1] - pos[0, 1]
+        o = 9 + 5 * i
+        robot_obs[o] = rx * c + ry * s
+        robot_obs[o + 1] = -rx * s + ry * c
+        robot_obs[o + 2] = vel[a, 0] * c + vel[a, 1] * s
+        robot_obs[o + 3] = -vel[a, 0] * s + vel[a, 1] * c
+        robot_obs[o + 4] = radius[a] + radius[0]
+
+    dist = np.empty(n + 1)
+    order = np.empty(n + 1, dtype=np.int64)
+    for i in range(n):
+        a = i + 1
+        row = human_obs[i]
+        row[:] = 0.0
+        row[0] = pos[a, 0]
+        row[1] = pos[a, 1]
+        row[2] = vel[a, 0]
+        row[3] = vel[a, 1]
+        row[4] = radius[a]
+        row[5] = human_goals[i, 0]
+        row[6] = human_goals[i, 1]
+        row[7] = human_v_pref[i]
+        # Candidates sorted by centre distance (insertion sort; ties keep index order).
+        m = 0
+        for b in range(n + 1):
+            if b == a or (b == 0 and not robot_visible):
+                continue
+            d = math.hypot(pos[b, 0] - pos[a, 0], pos[b, 1] - pos[a, 1])
+            k = m
+            while k > 0 and dist[k - 1] > d:
+                dist[k] = dist[k - 1]
+                order[k] = order[k - 1]
+                k -= 1
+            dist[k] = d
+            order[k] = b
+            m += 1
+        for k in range(m):
+            b = order[k]
+            o = 8 + 7 * k
+            row[o] = pos[b, 0] - pos[a, 0]
+            row[o + 1] = pos[b, 1] - pos[a, 1]
+            row[o + 2] = vel[b, 0]
+            row[o + 3] = vel[b, 1]
+            row[o + 4] = radius[b]
+            row[o + 5] = 1.0 if b == 0 else 0.0
+            row[o + 6] = 1.0

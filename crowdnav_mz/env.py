@@ -1,0 +1,509 @@
+"""The crowd-navigation PettingZoo ``ParallelEnv``: one robot and ``n`` humans, all agents.
+
+Description
+-----------
+A robot crosses a crowd to its goal (SPEC section 2: the CrowdNav / SG-D3QN benchmark). The
+environment contains no policy: the robot *and every human* act through :meth:`step`. Bind a
+crowd model to the humans with :class:`crowdnav_mz.wrappers.RobotEnv` (a single-robot
+``gymnasium.Env``) or by calling ``policy.act`` on the stacked human observations yourself.
+
+Agents
+------
+``robot_0`` and ``human_0 … human_{n-1}`` (``n`` from the scenario). All stay for the whole
+episode and leave together when it ends.
+
+Action Space
+------------
+``robot_0``, by ``robot.kinematics``:
+
+* ``"unicycle"`` (default) — ``Discrete(81)``. ``0`` = stop. ``1 + 5·i + j`` turns by
+  ``linspace(−π, π, 16, endpoint=False)[i]`` relative to the current heading (instantly), then
+  moves at speed ``(j + 1)/5 · v_pref``.
+* ``"holonomic"`` — ``Discrete(81)``. ``0`` = stop. ``1 + 5·i + j`` moves along the absolute
+  heading ``linspace(0, 2π, 16, endpoint=False)[i]`` at ``(e^((j+1)/5) − 1)/(e − 1) · v_pref``.
+* ``"velocity"`` — ``Box(−v_pref, v_pref, (2,), float32)``: a velocity in the robot's
+  observation frame (x axis towards the goal, see below), so a policy acting from its observation
+  needs no world-frame information (the ORCA robot uses this mode).
+
+In the unicycle mode the heading turns by the action; in the other two it follows the direction
+of motion. Humans: ``Box(−v_pref, v_pref, (2,), float32)``, a world-frame velocity.
+
+Speed limit: a velocity action inside its box but longer than ``v_pref`` is scaled down to
+``v_pref`` (the agent's maximum speed; the robot's info reports ``speed_limited``). Actions
+outside their space — a box component beyond ``±v_pref`` (``SPEED_TOLERANCE`` relative slack for
+rounding), a wrong shape, NaN, an index outside ``[0, 81)`` — raise ``ValueError`` naming the
+agent and the value.
+
+Observation Space
+-----------------
+``robot_0``: ``Box(−inf, inf, (9 + 5n,), float32)``, the rotated joint state of SG-D3QN, in a
+robot-centred frame whose x axis points from the robot to its goal:
+
+=========  ===========================================================
+index      meaning
+=========  ===========================================================
+0, 1       robot position in its own frame (always 0, 0)
+2, 3       robot velocity (rotated)
+4          robot radius
+5          distance to the goal
+6          goal heading in the frame (always 0)
+7          robot preferred speed
+8          robot heading relative to the goal direction, wrapped to [−π, π)
+9 + 5i …   human ``i``: position relative to the robot (2, rotated), velocity (2, rotated),
+           radius + robot radius
+=========  ===========================================================
+
+``human_k``: ``Box(−inf, inf, (8 + 7n,), float32)`` in the world frame, the layout of
+:mod:`crowdnav_mz.policies.base`: own state (position, velocity, radius, goal, preferred speed),
+then ``n`` neighbour slots (the other humans and, when visible, the robot) sorted nearest first,
+each ``dx, dy, vx, vy, radius, is_robot, mask``; padding slots are zeros.
+
+Rewards
+-------
+``robot_0`` each step (SPEC section 2; weights from the scenario's ``[reward]`` table):
+``terminal + progress·(d_goal(t) − d_goal(t+1)) + discomfort·Σ_i min(0, d_i − discomfort_dist_m)``
+where ``terminal`` is ``success`` (+0.25) on reaching the goal, ``collision`` (−0.25) on a
+collision, else 0, and ``d_i`` is the closest surface distance to human ``i`` during the step
+(linear relative motion over ``[t, t + dt]``).
+
+``human_k``: ``progress·(d_goal(t) − d_goal(t+1))`` toward its own current goal, ``+ success``
+on the step it first comes within its radius of that goal, ``+ collision`` when it overlaps
+another human at the end of the step or its closest approach to the robot during the step is
+below the sum of radii.
+
+Starting State
+--------------
+The robot at ``robot.start`` with ``robot.heading_rad``, at rest; humans spawned by the
+scenario's rules (:func:`crowdnav_mz.scenario.spawn_humans`), at rest.
+
+Episode End
+-----------
+* Termination (robot): collision (closest approach to a human during the step below the sum of
+  radii, or the robot's swept circle touching an obstacle) — checked first; success (the robot's
+  end-of-step position within its radius of the goal).
+* Truncation (robot): the time limit (``time_limit_s / time_step_s`` steps) without either.
+* Humans are truncated whenever the robot's episode ends: the episode ends for all at once.
+Human–human overlaps are not terminal. Non-stop humans (``crowd.non_stop``) that stay within
+their radius of their goal for ``goal_reach_steps`` steps get a new goal and stop (v = 0).
+
+Infos
+-----
+``robot_0``: ``event`` (``"running"``, ``"success"``, ``"collision"``, ``"timeout"``),
+``time_s``, ``min_distance_m`` (closest surface distance to any human during the step),
+``discomfort`` (that distance below ``discomfort_dist_m``), ``progress_m``, ``collided_with``
+(``"human_k"``, ``"obstacle"`` or ``None``). ``human_k``: ``event`` and ``goal_reached``.
+
+Arguments
+---------
+``scenario`` (name, path or :class:`~crowdnav_mz.scenario.Scenario`), ``render_mode``
+(``None``, ``"rgb_array"``, ``"human"``), ``split`` (``"train"``, ``"val"``, ``"test"``: seeds of
+different splits draw from independent streams, so their episodes are disjoint by construction),
+and scenario overrides as ``table__key=value`` (``robot__kinematics="velocity"``,
+``robot__visible=True``); an unknown key raises ``ScenarioError``.
+
+Version History
+---------------
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from crowdnav_mz import _kernels as _k
+from crowdnav_mz.policies.base import CrowdSpec, human_obs_dim
+from crowdnav_mz.scenario import Scenario, draw_new_goal, load_scenario, spawn_humans
+from crowdnav_mz.world import World
+
+ROBOT = "robot_0"
+SPLITS = {"train": 0, "val": 1, "test": 2}
+SPEED_TOLERANCE = 1e-5
+"""Relative slack on the ±v_pref bounds of velocity actions, for float32 rounding."""
+ROBOT_OBS_DIM = 9
+HUMAN_IN_ROBOT_OBS_DIM = 5
+N_ACTIONS = 81
+N_ROTATIONS = 16
+N_SPEEDS = 5
+
+
+def unicycle_actions(v_pref: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(rotation, speed)`` of each of the 81 heading-relative actions (index 0: stop)."""
+    rot = np.linspace(-np.pi, np.pi, N_ROTATIONS, endpoint=False)
+    speeds = (np.arange(1, N_SPEEDS + 1) / N_SPEEDS) * v_pref
+    return (np.concatenate([[0.0], np.repeat(rot, N_SPEEDS)]),
+            np.concatenate([[0.0], np.tile(speeds, N_ROTATIONS)]))
+
+
+def holonomic_actions(v_pref: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(absolute heading, speed)`` of each of the 81 holonomic actions (index 0: stop)."""
+    headings = np.linspace(0.0, 2 * np.pi, N_ROTATIONS, endpoint=False)
+    speeds = (np.exp((np.arange(N_SPEEDS) + 1) / N_SPEEDS) - 1) / (np.e - 1) * v_pref
+    return (np.concatenate([[0.0], np.repeat(headings, N_SPEEDS)]),
+            np.concatenate([[0.0], np.tile(speeds, N_ROTATIONS)]))
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class CrowdNavParallelEnv(ParallelEnv):
+    __doc__ = __doc__
+    metadata = {"name": "crowdnav_mz_v0", "render_modes": ["human", "rgb_array"],
+                "render_fps": 4, "is_parallelizable": True}
+
+    def __init__(self, scenario: str | Scenario = "complex", *, render_mode: str | None = None,
+                 split: str = "train", **overrides: Any) -> None:
+        self.scenario = load_scenario(scenario, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None,"
+                             f" got {render_mode!r}")
+        self.render_mode = render_mode
+        self.split = self._check_split(split)
+        s = self.scenario
+        self.n_humans = n = s.n_humans
+        self.human_agents = [f"human_{i}" for i in range(n)]
+        self.possible_agents = [ROBOT] + self.human_agents
+        self.agents: list[str] = []
+        self._agent_set = frozenset(self.possible_agents)
+        self.dt = s.time_step_s
+        self.robot_radius = s.robot.radius_m
+        self.robot_v_pref = s.robot.v_pref_mps
+        self.human_radius = s.human_radii()
+        self.human_v_pref = s.human_v_prefs()
+        self.kinematics = s.robot.kinematics
+        self.robot_visible = s.robot.visible
+        self.world = World(np.concatenate([[s.robot.radius_m], self.human_radius]),
+                           [o.vertices for o in s.obstacles], s.time_step_s)
+        self.robot_goal = np.array(s.robot.goal, dtype=np.float64)
+        self.human_goals = np.zeros((n, 2))
+
+        if self.kinematics == "unicycle":
+            self._action_angle, self._action_speed = unicycle_actions(self.robot_v_pref)
+        elif self.kinematics == "holonomic":
+            self._action_angle, self._action_speed = holonomic_actions(self.robot_v_pref)
+        if self.kinematics == "velocity":
+            robot_action = spaces.Box(-self.robot_v_pref, self.robot_v_pref, (2,), np.float32)
+        else:
+            robot_action = spaces.Discrete(N_ACTIONS)
+        self.robot_obs_dim = ROBOT_OBS_DIM + HUMAN_IN_ROBOT_OBS_DIM * n
+        self.human_obs_dim = human_obs_dim(n)
+        self._observation_spaces = {ROBOT: spaces.Box(-np.inf, np.inf, (self.robot_obs_dim,), np.float32)}
+        self._action_spaces = {ROBOT: robot_action}
+        for i, a in enumerate(self.human_agents):
+            self._observation_spaces[a] = spaces.Box(-np.inf, np.inf, (self.human_obs_dim,), np.float32)
+            vp = float(self.human_v_pref[i])
+            self._action_spaces[a] = spaces.Box(-vp, vp, (2,), np.float32)
+        self._human_box_limit = self.human_v_pref * (1 + SPEED_TOLERANCE)
+        self._rng: np.random.Generator | None = None
+        self._window = None
+        self._trail: list[np.ndarray] = []
+        self.step_count = 0
+        self.human_obs_array = np.zeros((n, self.human_obs_dim), np.float32)
+
+    # ---------------------------------------------------------------------- spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[self._check_agent(agent)]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._action_spaces[self._check_agent(agent)]
+
+    def crowd_spec(self) -> CrowdSpec:
+        """The facts a crowd model needs (passed to ``policy.bind``)."""
+        return CrowdSpec(time_step_s=self.dt, n_humans=self.n_humans,
+                         n_neighbor_slots=self.n_humans, robot_visible=self.robot_visible)
+
+    def _check_agent(self, agent: str) -> str:
+        if agent not in self._agent_set:
+            raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents[0]},"
+                           f" human_0 … human_{self.n_humans - 1}")
+        return agent
+
+    @staticmethod
+    def _check_split(split: str) -> str:
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+        return split
+
+    # ----------------------------------------------------------------------- reset
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``seed`` (with ``options["split"]``, default the env's split) fixes
+        every draw of the episode; ``seed=None`` continues the previous stream. Other options are
+        ignored with a warning."""
+        options = dict(options or {})
+        split = self._check_split(options.pop("split", self.split))
+        if options:
+            # PettingZoo's API test passes arbitrary options; warn rather than fail on them.
+            warnings.warn(f"reset() ignores unknown option(s) {', '.join(map(repr, options))};"
+                          " the only option is 'split'", stacklevel=2)
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+            self._rng = np.random.default_rng(
+                np.random.SeedSequence(int(seed), spawn_key=(SPLITS[split],)))
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        s = self.scenario
+        starts, self.human_goals = spawn_humans(s, self._rng)
+        position = np.vstack([np.array(s.robot.start, dtype=np.float64)[None], starts])
+        heading = np.zeros(self.n_humans + 1)
+        heading[0] = s.robot.heading_rad
+        self.world.set_state(position, np.zeros_like(position), heading)
+        self._reach_count = np.zeros(self.n_humans, dtype=np.int64)
+        self.step_count = 0
+        self.agents = list(self.possible_agents)
+        self._trail = [position.copy()] if self.render_mode else []
+        self._last_event = "running"
+        obs = self._observe()
+        infos = {a: {} for a in self.agents}
+        infos[ROBOT] = {"event": "running", "time_s": 0.0}
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def set_state(self, *, robot_position=None, robot_velocity=None, robot_heading=None,
+                  human_positions=None, human_velocities=None, human_goals=None):
+        """Overwrite parts of the current episode's state (hand-built situations, replays) and
+        return the new observations. Call after :meth:`reset`; arrays are world-frame."""
+        if not self.agents:
+            raise RuntimeError("set_state() needs a running episode; call reset() first")
+        w = self.world
+        pos, vel = w.position.copy(), w.velocity.copy()
+        if robot_position is not None:
+            pos[0] = robot_position
+        if robot_velocity is not None:
+            vel[0] = robot_velocity
+        if human_positions is not None:
+            pos[1:] = np.asarray(human_positions, dtype=np.float64).reshape(self.n_humans, 2)
+        if human_velocities is not None:
+            vel[1:] = np.asarray(human_velocities, dtype=np.float64).reshape(self.n_humans, 2)
+        if human_goals is not None:
+            self.human_goals = np.asarray(human_goals, dtype=np.float64).reshape(self.n_humans, 2).copy()
+        heading = w.heading.copy()
+        if robot_heading is not None:
+            heading[0] = robot_heading
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(heading))):
+            raise ValueError("set_state() values must be finite")
+        w.set_state(pos, vel, heading)
+        self._reach_count[:] = 0
+        return self._observe()
+
+    # ------------------------------------------------------------------------ step
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        if actions.keys() != self._agent_set:
+            missing = [a for a in self.possible_agents if a not in actions]
+            unknown = [a for a in actions if a not in self._agent_set]
+            if unknown:
+                raise KeyError(f"unknown agent(s) in actions: {', '.join(map(repr, unknown))}")
+            raise KeyError(f"missing action(s) for: {', '.join(missing)}")
+        w = self.world
+        n = self.n_humans
+        velocity = np.empty((n + 1, 2))
+        velocity[0], heading, speed_limited = self._robot_velocity(actions[ROBOT])
+        if n:
+            velocity[1:] = self._human_velocities(actions)
+        new_pos = np.empty_like(velocity)
+        d_h, h_gap, hg_before, hg_after = (np.empty(n) for _ in range(4))
+        d_goal_before, d_goal_after = _k.advance(
+            w.position, velocity, w.radius, self.dt, self.robot_goal, self.human_goals, new_pos,
+            d_h, h_gap, hg_before, hg_after)
+        w.heading[0] = heading
+        w.integrate(velocity)
+        self.step_count += 1
+        s, rw = self.scenario, self.scenario.reward
+        t = self.step_count * self.dt
+
+        # Robot: collision (humans first, then obstacles), success, timeout.
+        k_min = int(np.argmin(d_h)) if n else -1
+        d_min = float(d_h[k_min]) if n else math.inf
+        collided_with = None
+        if d_min < 0.0:
+            collided_with = self.human_agents[k_min]
+        elif w.obstacle_shapes and w.obstacle_contact_during_step(0):
+            collided_with = "obstacle"
+        if collided_with is not None:
+            event, terminal = "collision", rw.collision
+        elif d_goal_after < self.robot_radius:
+            event, terminal = "success", rw.success
+        elif self.step_count >= s.max_steps:
+            event, terminal = "timeout", 0.0
+        else:
+            event, terminal = "running", 0.0
+        progress = d_goal_before - d_goal_after
+        discomfort = float(np.minimum(d_h - rw.discomfort_dist_m, 0.0).sum()) if n else 0.0
+        rewards = {ROBOT: terminal + rw.progress * progress + rw.discomfort * discomfort}
+
+        # Humans: progress, goal reached, overlaps; then non-stop goal renewal.
+        within = hg_after < self.human_radius
+        goal_reached = within & (self._reach_count == 0)
+        if n:
+            overlap = (h_gap < 0.0) | (d_h < 0.0)
+            h_rewards = (rw.progress * (hg_before - hg_after) + rw.success * goal_reached
+                         + rw.collision * overlap)
+            rewards.update(zip(self.human_agents, h_rewards.tolist()))
+            self._reach_count = np.where(within, self._reach_count + 1, 0)
+            if s.crowd.non_stop:
+                renew = self._reach_count >= s.crowd.goal_reach_steps
+                if renew.any():
+                    for i in np.flatnonzero(renew).tolist():
+                        self.human_goals[i] = draw_new_goal(s, self._rng, i, self.human_goals,
+                                                            self.robot_goal)
+                        w.velocity[i + 1] = 0.0
+                        self._reach_count[i] = 0
+
+        done = event != "running"
+        terminated = dict.fromkeys(self.agents, False)
+        truncated = dict.fromkeys(self.agents, done)
+        if event == "collision" or event == "success":
+            terminated[ROBOT] = True
+            truncated[ROBOT] = False
+        obs = self._observe()
+        infos = {a: {"event": event, "goal_reached": g}
+                 for a, g in zip(self.human_agents, goal_reached.tolist())}
+        infos[ROBOT] = {"event": event, "time_s": t, "min_distance_m": d_min,
+                        "discomfort": d_min < rw.discomfort_dist_m, "progress_m": progress,
+                        "collided_with": collided_with, "speed_limited": speed_limited}
+        self._last_event = event
+        if self.render_mode:
+            self._trail.append(w.position.copy())
+            del self._trail[:-8]
+            if self.render_mode == "human":
+                self.render()
+        if done:
+            self.agents = []
+        return obs, rewards, terminated, truncated, infos
+
+    def _robot_velocity(self, action: Any) -> tuple[np.ndarray, float, bool]:
+        heading = float(self.world.heading[0])
+        if self.kinematics == "velocity":
+            v = _velocity_action(action, ROBOT, self.robot_v_pref)
+            # The action is in the observation frame: rotate it into the world.
+            to_goal = self.robot_goal - self.world.position[0]
+            rot = math.atan2(to_goal[1], to_goal[0])
+            c, s_ = math.cos(rot), math.sin(rot)
+            v = np.array([v[0] * c - v[1] * s_, v[0] * s_ + v[1] * c])
+            speed = math.hypot(v[0], v[1])
+            limited = speed > self.robot_v_pref
+            if limited:
+                v *= self.robot_v_pref / speed
+            if speed > 0:
+                heading = math.atan2(v[1], v[0])
+            return v, heading, limited
+        index = _action_index(action)
+        if index is None or not 0 <= index < N_ACTIONS:
+            raise ValueError(f"action for {ROBOT} must be an integer in [0, {N_ACTIONS}), got {action!r}")
+        speed = self._action_speed[index]
+        if self.kinematics == "unicycle":
+            heading = _wrap(heading + self._action_angle[index])
+            direction = heading
+        else:
+            direction = self._action_angle[index]
+            if speed > 0:
+                heading = direction
+        return np.array([speed * math.cos(direction), speed * math.sin(direction)]), heading, False
+
+    def _human_velocities(self, actions: dict[str, Any]) -> np.ndarray:
+        try:
+            v = np.array([actions[a] for a in self.human_agents], dtype=np.float64)
+        except (ValueError, TypeError):
+            v = None
+        if v is None or v.shape != (self.n_humans, 2):
+            for i, a in enumerate(self.human_agents):
+                _velocity_action(actions[a], a, self.human_v_pref[i])
+            raise AssertionError("unreachable: a malformed human action passed validation")
+        bad = _k.first_bad_velocity(v, self._human_box_limit)
+        if bad >= 0:
+            a = self.human_agents[bad]
+            _velocity_action(actions[a], a, self.human_v_pref[bad])
+        _k.limit_speed(v, self.human_v_pref)
+        return v
+
+    # ------------------------------------------------------------------ observing
+    def _observe(self) -> dict[str, np.ndarray]:
+        w = self.world
+        robot = np.empty(self.robot_obs_dim, np.float32)
+        humans = np.empty((self.n_humans, self.human_obs_dim), np.float32)
+        _k.observe(w.position, w.velocity, w.radius, float(w.heading[0]), self.robot_goal,
+                   self.human_goals, self.human_v_pref, self.robot_v_pref, self.robot_visible,
+                   robot, humans)
+        self.human_obs_array = humans
+        out = {ROBOT: robot}
+        out.update(zip(self.human_agents, humans))
+        return out
+
+    # -------------------------------------------------------------------- render
+    def render(self):
+        """``rgb_array``: the current frame (uint8, H×W×3); ``human``: shows it in a window."""
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called with render_mode=None; pass render_mode"
+                                  " 'rgb_array' or 'human' to the constructor")
+            return None
+        from crowdnav_mz.rendering import draw_frame
+
+        w = self.world
+        frame = draw_frame(
+            positions=w.position, radii=w.radius, robot_index=0, robot_heading=float(w.heading[0]),
+            robot_goal=self.robot_goal,
+            human_goals=np.vstack([self.robot_goal[None], self.human_goals]),
+            trails=np.array(self._trail) if len(self._trail) > 1 else None,
+            obstacles=w.obstacles, extent_m=_extent(self.scenario),
+            text=(f"{self.scenario.name}  t = {self.step_count * self.dt:.2f} s",
+                  "" if self._last_event == "running" else self._last_event),
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            from crowdnav_mz.rendering import HumanWindow
+
+            self._window = HumanWindow()
+        self._window.show(frame, self.metadata["render_fps"])
+        return None
+
+    def close(self):
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+
+def _velocity_action(action: Any, agent: str, v_pref: float) -> np.ndarray:
+    """Validate a velocity action against ``Box(-v_pref, v_pref, (2,))``; return it as float64."""
+    try:
+        v = np.asarray(action, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise ValueError(f"action for {agent} must be a (vx, vy) velocity, got {action!r}") from None
+    if v.shape != (2,):
+        raise ValueError(f"action for {agent} must be a (vx, vy) velocity of shape (2,),"
+                         f" got {action!r}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"action for {agent} is not finite: {action!r}")
+    if np.any(np.abs(v) > v_pref * (1 + SPEED_TOLERANCE)):
+        raise ValueError(f"action for {agent} is outside its space: {v.tolist()} has a component"
+                         f" beyond ±{v_pref} m/s (v_pref)")
+    return v
+
+
+def _action_index(action: Any) -> int | None:
+    if isinstance(action, (bool, np.bool_)):
+        return None
+    if isinstance(action, (int, np.integer)):
+        return int(action)
+    arr = np.asarray(action)
+    if arr.shape == () and np.issubdtype(arr.dtype, np.integer):
+        return int(arr)
+    return None
+
+
+def _extent(s: Scenario) -> tuple[float, float, float, float]:
+    half = 6.0
+    for g in s.humans:
+        half = max(half, g.square_width_m / 2 + 1.0, g.circle_radius_m + g.noise_m + 1.5)
+    return (-half, half, -half, half)

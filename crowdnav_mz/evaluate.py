@@ -1,0 +1,177 @@
+"""Evaluate a robot on test episodes: ``python -m crowdnav_mz.evaluate --robot orca --scenario complex``.
+
+Runs ``--episodes`` episodes on the *test* split (seeds ``--first-seed …``; the train and
+validation splits draw from other streams, see :mod:`crowdnav_mz.env`), with the crowd model
+``--humans`` (default: the scenario's), and prints the metrics of SPEC section 6
+(:mod:`crowdnav_mz.metrics`): success / collision / timeout rates with 95 % intervals,
+navigation time, average return and discomfort. ``--json PATH`` also writes them, with the
+per-episode records when ``--per-episode`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from crowdnav_mz import metrics
+from crowdnav_mz.scenario import load_scenario
+from crowdnav_mz.wrappers import RobotEnv
+
+ROBOTS = {"orca": "crowdnav_mz.agents.orca_robot:ORCARobot"}
+
+
+def make_robot(name: str, **params: Any):
+    """A robot agent by name (``orca``) or ``"module:Class"``."""
+    from crowdnav_mz.policies import resolve
+
+    target = ROBOTS.get(name, name)
+    if ":" not in target:
+        raise ValueError(f"unknown robot {name!r}; available: {', '.join(sorted(ROBOTS))}"
+                         " (or 'package.module:Class')")
+    return resolve(target)(**params)
+
+
+def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
+                 first_seed: int = 0, split: str = "test", progress: bool = True,
+                 **overrides: Any) -> list[metrics.EpisodeRecord]:
+    """Run ``episodes`` episodes of ``robot`` and return their records."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    kinematics = getattr(robot, "kinematics", None)
+    if kinematics is not None:
+        overrides.setdefault("robot__kinematics", kinematics)
+    env = RobotEnv(scenario, humans=humans, split=split, **overrides)
+    if hasattr(robot, "bind"):
+        robot.bind(env.env)
+    records = []
+    bar = _progress(episodes, progress, f"eval {env.scenario.name}")
+    counts = {e: 0 for e in metrics.EVENTS}
+    for k in range(episodes):
+        seed = first_seed + k
+        obs, info = env.reset(seed=seed)
+        robot.reset(seed)
+        rewards, dmins = [], []
+        while True:
+            obs, reward, terminated, truncated, info = env.step(robot.act(obs))
+            rewards.append(float(reward))
+            dmins.append(float(info["min_distance_m"]))
+            if terminated or truncated:
+                break
+        records.append(metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
+                                             rewards=rewards, min_distances_m=dmins))
+        counts[info["event"]] += 1
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(success=f"{counts['success'] / (k + 1):.3f}",
+                            collision=f"{counts['collision'] / (k + 1):.3f}")
+    if bar is not None:
+        bar.close()
+    env.close()
+    return records
+
+
+def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
+             first_seed: int = 0, progress: bool = True, **overrides: Any) -> dict[str, Any]:
+    """Run the episodes and summarise them (SPEC section 6)."""
+    t0 = time.perf_counter()
+    records = run_episodes(robot, scenario, humans, episodes, first_seed, progress=progress,
+                           **overrides)
+    s = load_scenario(scenario, **overrides)
+    summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
+                                s.reward.discomfort_dist_m)
+    summary.update({"scenario": s.name, "humans": _name(humans or s.crowd.policy),
+                    "robot": _name(robot), "first_seed": first_seed, "split": "test",
+                    "wall_clock_s": time.perf_counter() - t0})
+    return {"summary": summary, "episodes": [r.to_dict() for r in records]}
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    def rate(key: str) -> str:
+        lo, hi = s[f"{key}_ci95"]
+        return f"{100 * s[f'{key}_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+    nav = s["navigation_time_s"]
+    disc = s["discomfort_mean_min_distance_m"]
+    lines = [
+        f"robot {s['robot']} | scenario {s['scenario']} | crowd {s['humans']} | "
+        f"{s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
+        f"  success        {rate('success')}",
+        f"  collision      {rate('collision')}",
+        f"  timeout        {rate('timeout')}",
+        f"  navigation time {'n/a' if math.isnan(nav) else f'{nav:.2f} s'} (successful episodes)",
+        f"  average return {s['average_return']:.3f}",
+        f"  discomfort     {100 * s['discomfort_frequency']:.2f} % of steps"
+        f" (mean min distance {'n/a' if math.isnan(disc) else f'{disc:.3f} m'} on those steps)",
+    ]
+    return "\n".join(lines)
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=1, default=_json_default)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    return str(x)
+
+
+def _name(x: Any) -> str:
+    if isinstance(x, str):
+        return x
+    return getattr(x, "name", type(x).__name__)
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("--robot", default="orca", help="robot agent: orca, or package.module:Class")
+    p.add_argument("--scenario", default="complex", help="scenario name or path to a .toml file")
+    p.add_argument("--humans", default=None,
+                   help="crowd model: orca, linear, or package.module:Class (default: the scenario's)")
+    p.add_argument("--episodes", type=int, default=1000, help="number of test episodes")
+    p.add_argument("--first-seed", type=int, default=0, help="first test seed")
+    p.add_argument("--json", default=None, help="write the metrics as JSON to this path")
+    p.add_argument("--per-episode", action="store_true", help="include per-episode records in --json")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    try:
+        robot = make_robot(args.robot)
+        result = evaluate(robot, args.scenario, args.humans, args.episodes, args.first_seed,
+                          progress=not args.no_progress)
+    except (ValueError, KeyError) as exc:
+        p.error(str(exc))
+    print(format_summary(result["summary"]))
+    if args.json:
+        out = result if args.per_episode else {"summary": result["summary"]}
+        write_json_atomic(args.json, out)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

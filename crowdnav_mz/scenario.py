@@ -1,0 +1,480 @@
+"""Scenarios: typed, validated TOML data plus the spawn rules that turn them into episodes.
+
+A scenario file (``scenarios/*.toml``, or any path) has these tables; every key is checked, an
+unknown key or an impossible value raises :class:`ScenarioError` naming the key.
+
+``name``, ``description``, ``time_step_s``, ``time_limit_s``
+
+``[robot]``  ``radius_m``, ``v_pref_mps``, ``start = [x, y]``, ``goal = [x, y]``,
+``heading_rad``, ``kinematics`` (``"unicycle"``: 81 heading-relative actions; ``"holonomic"``:
+81 absolute-heading actions with exponential speeds; ``"velocity"``: a continuous world-frame
+velocity, as the ORCA robot uses), ``visible`` (do humans see the robot).
+
+``[[humans]]`` groups, in order (human indices follow the groups): ``count``, ``spawn``
+(``"circle"``, ``"square"`` or ``"static"``), ``radius_m``, ``v_pref_mps`` and the spawn rule's
+own keys: circle ``circle_radius_m``, ``noise_m``; square and static ``square_width_m``.
+
+``[crowd]``  ``policy`` (default crowd model for the command lines), ``non_stop`` (humans get a
+new goal once they reach theirs), ``goal_reach_steps``, ``spawn_clearance_m``,
+``new_goal_clearance_m``, ``new_goal_circle_radius_m``, ``new_goal_noise_m``.
+
+``[reward]``  ``success``, ``collision``, ``progress``, ``discomfort_dist_m``, ``discomfort``.
+
+``[[obstacles]]``  ``vertices = [[x, y], ...]``: two vertices make a wall segment, three or more
+a closed polygon.
+
+Spawn rules (SPEC section 2, the CrowdNav / SG-D3QN benchmark):
+
+* circle: angle ~ U(0, 2π) on a circle of radius ``circle_radius_m``, plus U(−noise, noise) on
+  each axis; the goal is the start mirrored through the origin.
+* square: ``px = U(0, w/2)·s``, ``py = U(−w/2, w/2)``, ``gx = U(0, w/2)·(−s)``,
+  ``gy = U(−w/2, w/2)``, ``s = ±1`` at random (``w = square_width_m``).
+* static: a start drawn as a square start and the goal equal to it (a standing human).
+* rejection: a new human's start is at least ``r_i + r_j + spawn_clearance_m`` from every
+  earlier start (robot included) and its goal that far from every earlier goal; a circle human's
+  start is also kept that far from the earlier goals (the reference rule).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+KINEMATICS = ("unicycle", "holonomic", "velocity")
+SPAWN_RULES = ("circle", "square", "static")
+MAX_SPAWN_TRIES = 2000
+"""Rejection-sampling attempts per human before a spawn is declared impossible."""
+
+
+class ScenarioError(ValueError):
+    """A scenario file or option is invalid; the message names the key."""
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    radius_m: float = 0.3
+    v_pref_mps: float = 1.0
+    start: tuple[float, float] = (0.0, -4.0)
+    goal: tuple[float, float] = (0.0, 4.0)
+    heading_rad: float = math.pi / 2
+    kinematics: str = "unicycle"
+    visible: bool = False
+
+
+@dataclass(frozen=True)
+class HumanGroup:
+    count: int
+    spawn: str
+    radius_m: float = 0.3
+    v_pref_mps: float = 1.0
+    circle_radius_m: float = 4.0
+    noise_m: float = 0.5
+    square_width_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class CrowdSpecData:
+    policy: str = "orca"
+    non_stop: bool = True
+    goal_reach_steps: int = 2
+    spawn_clearance_m: float = 0.2
+    new_goal_clearance_m: float = 0.8
+    new_goal_circle_radius_m: float = 4.0
+    new_goal_noise_m: float = 0.5
+
+
+@dataclass(frozen=True)
+class RewardSpec:
+    success: float = 0.25
+    collision: float = -0.25
+    progress: float = 0.2
+    discomfort_dist_m: float = 0.2
+    discomfort: float = 1.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    vertices: tuple[tuple[float, float], ...]
+
+    @property
+    def is_segment(self) -> bool:
+        return len(self.vertices) == 2
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str = ""
+    time_step_s: float = 0.25
+    time_limit_s: float = 30.0
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    humans: tuple[HumanGroup, ...] = ()
+    crowd: CrowdSpecData = field(default_factory=CrowdSpecData)
+    reward: RewardSpec = field(default_factory=RewardSpec)
+    obstacles: tuple[Obstacle, ...] = ()
+    source: str = ""
+
+    @property
+    def n_humans(self) -> int:
+        return sum(g.count for g in self.humans)
+
+    @property
+    def max_steps(self) -> int:
+        """Steps until the time limit truncates the episode."""
+        return int(round(self.time_limit_s / self.time_step_s))
+
+    def human_radii(self) -> np.ndarray:
+        return np.concatenate([np.full(g.count, g.radius_m) for g in self.humans] or [np.zeros(0)])
+
+    def human_v_prefs(self) -> np.ndarray:
+        return np.concatenate([np.full(g.count, g.v_pref_mps) for g in self.humans] or [np.zeros(0)])
+
+    def human_spawn_rules(self) -> list[str]:
+        return [g.spawn for g in self.humans for _ in range(g.count)]
+
+    def with_robot(self, **changes: Any) -> "Scenario":
+        """A copy with robot fields changed (validated like the file)."""
+        data = _scenario_to_dict(self)
+        for key, value in changes.items():
+            data["robot"][key] = value
+        return _parse(data, self.source)
+
+
+# --------------------------------------------------------------------------------------- loading
+_TOP_KEYS = {"name", "description", "time_step_s", "time_limit_s", "robot", "humans", "crowd",
+             "reward", "obstacles"}
+_GROUP_KEYS = {"count", "spawn", "radius_m", "v_pref_mps", "circle_radius_m", "noise_m",
+               "square_width_m"}
+
+
+def available_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    root = resources.files("crowdnav_mz.scenarios")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scenario:
+    """Load a shipped scenario by name (``"complex"``) or a TOML file by path.
+
+    ``overrides`` replace top-level keys or, as ``"table.key"``/``table__key``, keys of a table:
+    ``load_scenario("complex", **{"robot.visible": True})``.
+    """
+    if isinstance(name_or_path, Scenario):
+        scenario = name_or_path
+        if not overrides:
+            return scenario
+        data, source = _scenario_to_dict(scenario), scenario.source
+    else:
+        text, source = _read_scenario_text(name_or_path)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{source}: not valid TOML: {exc}") from exc
+    for key, value in overrides.items():
+        table, _, sub = key.replace("__", ".").partition(".")
+        if sub:
+            if table not in ("robot", "crowd", "reward"):
+                raise ScenarioError(f"override {key!r}: unknown table {table!r}")
+            data.setdefault(table, {})[sub] = value
+        else:
+            data[table] = value
+    return _parse(data, source)
+
+
+def _read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+        return path.read_text(), str(path)
+    name = str(name_or_path)
+    resource = resources.files("crowdnav_mz.scenarios") / f"{name}.toml"
+    if not resource.is_file():
+        raise ScenarioError(
+            f"unknown scenario {name!r}; shipped scenarios: {', '.join(available_scenarios())}"
+            " (or give a path to a .toml file)"
+        )
+    return resource.read_text(), name
+
+
+def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    data = asdict(s)
+    data.pop("source")
+    data["obstacles"] = [{"vertices": [list(v) for v in o.vertices]} for o in s.obstacles]
+    data["robot"]["start"] = list(s.robot.start)
+    data["robot"]["goal"] = list(s.robot.goal)
+    data["humans"] = [asdict(g) for g in s.humans]
+    return data
+
+
+def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ScenarioError(
+            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(repr(f'{where}{k}') for k in unknown)};"
+            f" allowed: {', '.join(sorted(allowed))}"
+        )
+
+
+def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{key} must be a number, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{key} must be finite, got {value!r}")
+    if positive and x <= 0:
+        raise ScenarioError(f"{key} must be > 0, got {value!r}")
+    if nonneg and x < 0:
+        raise ScenarioError(f"{key} must be >= 0, got {value!r}")
+    return x
+
+
+def _integer(value: Any, key: str, *, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ScenarioError(f"{key} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ScenarioError(f"{key} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _point(value: Any, key: str) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ScenarioError(f"{key} must be a pair [x, y], got {value!r}")
+    return (_number(value[0], f"{key}[0]"), _number(value[1], f"{key}[1]"))
+
+
+def _boolean(value: Any, key: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{key} must be true or false, got {value!r}")
+    return value
+
+
+def _choice(value: Any, key: str, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise ScenarioError(f"{key} must be one of {', '.join(map(repr, options))}, got {value!r}")
+    return str(value)
+
+
+def _parse(data: dict[str, Any], source: str) -> Scenario:
+    _check_keys(data, _TOP_KEYS, "")
+    if "name" not in data:
+        raise ScenarioError(f"{source}: missing key 'name'")
+    name = data["name"]
+    if not isinstance(name, str) or not name:
+        raise ScenarioError(f"name must be a non-empty string, got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError(f"description must be a string, got {description!r}")
+    dt = _number(data.get("time_step_s", 0.25), "time_step_s", positive=True)
+    limit = _number(data.get("time_limit_s", 30.0), "time_limit_s", positive=True)
+    if limit < dt:
+        raise ScenarioError(f"time_limit_s ({limit}) must be at least time_step_s ({dt})")
+
+    r = data.get("robot", {})
+    if not isinstance(r, dict):
+        raise ScenarioError("robot must be a table")
+    _check_keys(r, set(RobotSpec.__dataclass_fields__), "robot.")
+    d = RobotSpec()
+    robot = RobotSpec(
+        radius_m=_number(r.get("radius_m", d.radius_m), "robot.radius_m", positive=True),
+        v_pref_mps=_number(r.get("v_pref_mps", d.v_pref_mps), "robot.v_pref_mps", positive=True),
+        start=_point(r.get("start", d.start), "robot.start"),
+        goal=_point(r.get("goal", d.goal), "robot.goal"),
+        heading_rad=_number(r.get("heading_rad", d.heading_rad), "robot.heading_rad"),
+        kinematics=_choice(r.get("kinematics", d.kinematics), "robot.kinematics", KINEMATICS),
+        visible=_boolean(r.get("visible", d.visible), "robot.visible"),
+    )
+
+    groups_raw = data.get("humans", [])
+    if not isinstance(groups_raw, list):
+        raise ScenarioError("humans must be an array of tables ([[humans]])")
+    groups = []
+    for i, g in enumerate(groups_raw):
+        where = f"humans[{i}]."
+        if not isinstance(g, dict):
+            raise ScenarioError(f"humans[{i}] must be a table")
+        _check_keys(g, _GROUP_KEYS, where)
+        if "count" not in g or "spawn" not in g:
+            raise ScenarioError(f"{where}count and {where}spawn are required")
+        dg = HumanGroup(count=0, spawn="circle")
+        group = HumanGroup(
+            count=_integer(g["count"], f"{where}count"),
+            spawn=_choice(g["spawn"], f"{where}spawn", SPAWN_RULES),
+            radius_m=_number(g.get("radius_m", dg.radius_m), f"{where}radius_m", positive=True),
+            v_pref_mps=_number(g.get("v_pref_mps", dg.v_pref_mps), f"{where}v_pref_mps", positive=True),
+            circle_radius_m=_number(g.get("circle_radius_m", dg.circle_radius_m),
+                                    f"{where}circle_radius_m", positive=True),
+            noise_m=_number(g.get("noise_m", dg.noise_m), f"{where}noise_m", nonneg=True),
+            square_width_m=_number(g.get("square_width_m", dg.square_width_m),
+                                   f"{where}square_width_m", positive=True),
+        )
+        groups.append(group)
+
+    c = data.get("crowd", {})
+    if not isinstance(c, dict):
+        raise ScenarioError("crowd must be a table")
+    _check_keys(c, set(CrowdSpecData.__dataclass_fields__), "crowd.")
+    dc = CrowdSpecData()
+    policy = c.get("policy", dc.policy)
+    if not isinstance(policy, str) or not policy:
+        raise ScenarioError(f"crowd.policy must be a policy name or 'module:Class', got {policy!r}")
+    crowd = CrowdSpecData(
+        policy=policy,
+        non_stop=_boolean(c.get("non_stop", dc.non_stop), "crowd.non_stop"),
+        goal_reach_steps=_integer(c.get("goal_reach_steps", dc.goal_reach_steps),
+                                  "crowd.goal_reach_steps", minimum=1),
+        spawn_clearance_m=_number(c.get("spawn_clearance_m", dc.spawn_clearance_m),
+                                  "crowd.spawn_clearance_m", nonneg=True),
+        new_goal_clearance_m=_number(c.get("new_goal_clearance_m", dc.new_goal_clearance_m),
+                                     "crowd.new_goal_clearance_m", nonneg=True),
+        new_goal_circle_radius_m=_number(c.get("new_goal_circle_radius_m", dc.new_goal_circle_radius_m),
+                                         "crowd.new_goal_circle_radius_m", positive=True),
+        new_goal_noise_m=_number(c.get("new_goal_noise_m", dc.new_goal_noise_m),
+                                 "crowd.new_goal_noise_m", nonneg=True),
+    )
+
+    w = data.get("reward", {})
+    if not isinstance(w, dict):
+        raise ScenarioError("reward must be a table")
+    _check_keys(w, set(RewardSpec.__dataclass_fields__), "reward.")
+    dw = RewardSpec()
+    reward = RewardSpec(
+        success=_number(w.get("success", dw.success), "reward.success"),
+        collision=_number(w.get("collision", dw.collision), "reward.collision"),
+        progress=_number(w.get("progress", dw.progress), "reward.progress"),
+        discomfort_dist_m=_number(w.get("discomfort_dist_m", dw.discomfort_dist_m),
+                                  "reward.discomfort_dist_m", nonneg=True),
+        discomfort=_number(w.get("discomfort", dw.discomfort), "reward.discomfort", nonneg=True),
+    )
+
+    obstacles = []
+    obs_raw = data.get("obstacles", [])
+    if not isinstance(obs_raw, list):
+        raise ScenarioError("obstacles must be an array of tables ([[obstacles]])")
+    for i, o in enumerate(obs_raw):
+        if not isinstance(o, dict):
+            raise ScenarioError(f"obstacles[{i}] must be a table")
+        _check_keys(o, {"vertices"}, f"obstacles[{i}].")
+        verts = o.get("vertices")
+        if not isinstance(verts, list) or len(verts) < 2:
+            raise ScenarioError(f"obstacles[{i}].vertices must list at least two [x, y] points")
+        obstacles.append(Obstacle(tuple(_point(v, f"obstacles[{i}].vertices[{j}]")
+                                        for j, v in enumerate(verts))))
+
+    scenario = Scenario(name=name, description=description, time_step_s=dt, time_limit_s=limit,
+                        robot=robot, humans=tuple(groups), crowd=crowd, reward=reward,
+                        obstacles=tuple(obstacles), source=source)
+    _check_capacity(scenario)
+    return scenario
+
+
+def _check_capacity(s: Scenario) -> None:
+    """Reject crowds that cannot fit their spawn region, by a dense-packing bound.
+
+    Points that must stay ``min_gap`` apart occupy at least a hexagonal cell of area
+    ``sqrt(3)/2 * min_gap**2`` each. A circle group places ``2 * count`` such points (starts and
+    their mirrored goals) in an annulus of width ``2 * noise + min_gap``; a square or static group
+    places ``count`` starts in the ``(w + min_gap)**2`` square. Random rejection sampling fills
+    roughly half of that bound, so an over-full group that passes this check still fails at reset
+    with an error naming it.
+    """
+    clearance = s.crowd.spawn_clearance_m
+    for i, g in enumerate(s.humans):
+        min_gap = 2 * g.radius_m + clearance
+        cell = math.sqrt(3) / 2 * min_gap**2
+        if g.spawn == "circle":
+            area = 2 * math.pi * g.circle_radius_m * (2 * g.noise_m + min_gap)
+            capacity = int(area / cell / 2)
+        else:
+            capacity = int((g.square_width_m + min_gap) ** 2 / cell)
+        if g.count > capacity:
+            raise ScenarioError(
+                f"humans[{i}].count = {g.count}: humans of radius {g.radius_m} m cannot be spawned"
+                f" {clearance} m apart in their {g.spawn} region (at most {capacity} fit)"
+            )
+
+
+# ---------------------------------------------------------------------------------------- spawning
+def spawn_humans(s: Scenario, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Draw every human's start and goal ``(n, 2)`` by the scenario's spawn rules.
+
+    Raises :class:`ScenarioError` naming the group when rejection sampling cannot place a human.
+    """
+    n = s.n_humans
+    starts = np.zeros((n, 2))
+    goals = np.zeros((n, 2))
+    radii = np.empty(n + 1)
+    radii[0] = s.robot.radius_m
+    radii[1:] = s.human_radii()
+    placed_starts = np.empty((n + 1, 2))
+    placed_goals = np.empty((n + 1, 2))
+    placed_starts[0] = s.robot.start
+    placed_goals[0] = s.robot.goal
+    clearance = s.crowd.spawn_clearance_m
+    k = 0
+    for gi, g in enumerate(s.humans):
+        for _ in range(g.count):
+            m = k + 1  # agents already placed (robot + k humans)
+            min_dist = radii[:m] + g.radius_m + clearance
+            for _attempt in range(MAX_SPAWN_TRIES):
+                start, goal = _draw(g, rng)
+                d_start = np.hypot(*(placed_starts[:m] - start).T)
+                d_goal = np.hypot(*(placed_goals[:m] - goal).T)
+                ok = np.all(d_start >= min_dist) and np.all(d_goal >= min_dist)
+                if ok and g.spawn == "circle":
+                    ok = np.all(np.hypot(*(placed_goals[:m] - start).T) >= min_dist)
+                if ok:
+                    break
+            else:
+                raise ScenarioError(
+                    f"humans[{gi}]: could not place human {k} ({g.spawn} spawn) at least"
+                    f" {clearance} m from the others after {MAX_SPAWN_TRIES} tries;"
+                    f" lower humans[{gi}].count or crowd.spawn_clearance_m"
+                )
+            starts[k], goals[k] = start, goal
+            placed_starts[m], placed_goals[m] = start, goal
+            k += 1
+    return starts, goals
+
+
+def _draw(g: HumanGroup, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    if g.spawn == "circle":
+        angle = rng.random() * 2 * math.pi
+        noise = (rng.random(2) - 0.5) * 2 * g.noise_m
+        start = g.circle_radius_m * np.array([math.cos(angle), math.sin(angle)]) + noise
+        return start, -start
+    half = g.square_width_m / 2
+    sign = 1.0 if rng.random() > 0.5 else -1.0
+    start = np.array([rng.random() * half * sign, (rng.random() - 0.5) * g.square_width_m])
+    if g.spawn == "static":
+        return start, start.copy()
+    goal = np.array([rng.random() * half * -sign, (rng.random() - 0.5) * g.square_width_m])
+    return start, goal
+
+
+def draw_new_goal(s: Scenario, rng: np.random.Generator, human: int, goals: np.ndarray,
+                  robot_goal: np.ndarray) -> np.ndarray:
+    """A non-stop human's next goal: on the crowd's goal circle with the same noise, at least
+    ``new_goal_clearance_m`` from every other current goal (the robot's included).
+
+    Falls back to the last draw if no clear point is found in ``MAX_SPAWN_TRIES`` tries (a goal
+    is a target, not a body, so an overlap there cannot cause a collision by itself).
+    """
+    c = s.crowd
+    others = np.delete(goals, human, axis=0)
+    others = np.vstack([others, robot_goal[None]])
+    for _ in range(MAX_SPAWN_TRIES):
+        angle = rng.random() * 2 * math.pi
+        noise = (rng.random(2) - 0.5) * 2 * c.new_goal_noise_m
+        goal = c.new_goal_circle_radius_m * np.array([math.cos(angle), math.sin(angle)]) + noise
+        if np.all(np.hypot(*(others - goal).T) >= c.new_goal_clearance_m):
+            return goal
+    return goal
