@@ -157,3 +157,103 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
             row[o + 4] = radius[b]
             row[o + 5] = 1.0 if b == 0 else 0.0
             row[o + 6] = 1.0
+
+
+SPAWN_CIRCLE, SPAWN_SQUARE, SPAWN_STATIC = 0, 1, 2
+
+
+@_jit
+def spawn(rng, rule, radius, circle_radius, noise, square_width, robot_radius, robot_start,
+          robot_goal, clearance, max_tries, starts, goals):
+    """Rejection sampling of every human's start and goal (rules of :mod:`crowdnav_mz.scenario`).
+
+    Per human ``i`` (in order): draw by ``rule[i]`` until the start is at least
+    ``r_i + r_j + clearance`` from every earlier start (robot included) and the goal that far
+    from every earlier goal (circle humans: the start also that far from the earlier goals).
+    Fills ``starts``/``goals`` ``(n, 2)``; returns -1, or the index of the first human that could
+    not be placed in ``max_tries`` draws.
+    """
+    n = rule.shape[0]
+    for i in range(n):
+        placed = False
+        for _ in range(max_tries):
+            if rule[i] == SPAWN_CIRCLE:
+                angle = rng.random() * 2.0 * math.pi
+                nx = (rng.random() - 0.5) * 2.0 * noise[i]
+                ny = (rng.random() - 0.5) * 2.0 * noise[i]
+                sx = circle_radius[i] * math.cos(angle) + nx
+                sy = circle_radius[i] * math.sin(angle) + ny
+                gx, gy = -sx, -sy
+            else:
+                half = square_width[i] / 2.0
+                sign = 1.0 if rng.random() > 0.5 else -1.0
+                sx = rng.random() * half * sign
+                sy = (rng.random() - 0.5) * square_width[i]
+                if rule[i] == SPAWN_STATIC:
+                    gx, gy = sx, sy
+                else:
+                    gx = rng.random() * half * -sign
+                    gy = (rng.random() - 0.5) * square_width[i]
+            ok = True
+            for j in range(i + 1):  # j = 0: the robot; j >= 1: human j - 1
+                if j == 0:
+                    rj, px, py, qx, qy = robot_radius, robot_start[0], robot_start[1], \
+                        robot_goal[0], robot_goal[1]
+                else:
+                    rj, px, py, qx, qy = radius[j - 1], starts[j - 1, 0], starts[j - 1, 1], \
+                        goals[j - 1, 0], goals[j - 1, 1]
+                d_min = radius[i] + rj + clearance
+                if math.hypot(sx - px, sy - py) < d_min or math.hypot(gx - qx, gy - qy) < d_min:
+                    ok = False
+                    break
+                if rule[i] == SPAWN_CIRCLE and math.hypot(sx - qx, sy - qy) < d_min:
+                    ok = False
+                    break
+            if ok:
+                starts[i, 0], starts[i, 1] = sx, sy
+                goals[i, 0], goals[i, 1] = gx, gy
+                placed = True
+                break
+        if not placed:
+            return i
+    return -1
+
+
+@_jit
+def new_goal(rng, human, goals, robot_goal, circle_radius, noise, clearance, max_tries):
+    """A non-stop human's next goal on the circle (same noise), at least ``clearance`` from every
+    other current goal and the robot's; the last draw if none is clear in ``max_tries``."""
+    gx = gy = 0.0
+    for _ in range(max_tries):
+        angle = rng.random() * 2.0 * math.pi
+        nx = (rng.random() - 0.5) * 2.0 * noise
+        ny = (rng.random() - 0.5) * 2.0 * noise
+        gx = circle_radius * math.cos(angle) + nx
+        gy = circle_radius * math.sin(angle) + ny
+        ok = math.hypot(gx - robot_goal[0], gy - robot_goal[1]) >= clearance
+        for j in range(goals.shape[0]):
+            if not ok:
+                break
+            if j != human and math.hypot(gx - goals[j, 0], gy - goals[j, 1]) < clearance:
+                ok = False
+        if ok:
+            break
+    return gx, gy
+
+
+@_jit
+def human_rewards(h_goal_before, h_goal_after, radius, h_gap, d_robot, reach_count,
+                  w_progress, w_success, w_collision, rewards, goal_reached):
+    """Each human's reward (progress + success on first arrival + collision on overlap) into
+    ``rewards``; ``goal_reached`` flags first arrivals; ``reach_count`` counts consecutive steps
+    within the goal (updated in place)."""
+    for i in range(rewards.shape[0]):
+        within = h_goal_after[i] < radius[i]
+        goal_reached[i] = within and reach_count[i] == 0
+        r = w_progress * (h_goal_before[i] - h_goal_after[i])
+        if goal_reached[i]:
+            r += w_success
+        if h_gap[i] < 0.0 or d_robot[i] < 0.0:
+            r += w_collision
+        rewards[i] = r
+        reach_count[i] = reach_count[i] + 1 if within else 0

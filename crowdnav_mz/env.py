@@ -341,22 +341,20 @@ class CrowdNavParallelEnv(ParallelEnv):
         rewards = {ROBOT: terminal + rw.progress * progress + rw.discomfort * discomfort}
 
         # Humans: progress, goal reached, overlaps; then non-stop goal renewal.
-        within = hg_after < self.human_radius
-        goal_reached = within & (self._reach_count == 0)
+        h_rewards = np.empty(n)
+        goal_reached = np.empty(n, dtype=np.bool_)
         if n:
-            overlap = (h_gap < 0.0) | (d_h < 0.0)
-            h_rewards = (rw.progress * (hg_before - hg_after) + rw.success * goal_reached
-                         + rw.collision * overlap)
+            _k.human_rewards(hg_before, hg_after, self.human_radius, h_gap, d_h,
+                             self._reach_count, rw.progress, rw.success, rw.collision,
+                             h_rewards, goal_reached)
             rewards.update(zip(self.human_agents, h_rewards.tolist()))
-            self._reach_count = np.where(within, self._reach_count + 1, 0)
             if s.crowd.non_stop:
-                renew = self._reach_count >= s.crowd.goal_reach_steps
-                if renew.any():
-                    for i in np.flatnonzero(renew).tolist():
-                        self.human_goals[i] = draw_new_goal(s, self._rng, i, self.human_goals,
-                                                            self.robot_goal)
-                        w.velocity[i + 1] = 0.0
-                        self._reach_count[i] = 0
+                renew = np.flatnonzero(self._reach_count >= s.crowd.goal_reach_steps)
+                for i in renew.tolist():
+                    self.human_goals[i] = draw_new_goal(s, self._rng, i, self.human_goals,
+                                                        self.robot_goal)
+                    w.velocity[i + 1] = 0.0
+                    self._reach_count[i] = 0
 
         done = event != "running"
         terminated = dict.fromkeys(self.agents, False)

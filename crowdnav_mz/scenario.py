@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 KINEMATICS = ("unicycle", "holonomic", "velocity")
-SPAWN_RULES = ("circle", "square", "static")
+SPAWN_RULES = ("circle", "square", "static")  # codes 0, 1, 2 of _kernels.spawn
 MAX_SPAWN_TRIES = 2000
 """Rejection-sampling attempts per human before a spawn is declared impossible."""
 
@@ -404,60 +404,40 @@ def _check_capacity(s: Scenario) -> None:
 
 # ---------------------------------------------------------------------------------------- spawning
 def spawn_humans(s: Scenario, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Draw every human's start and goal ``(n, 2)`` by the scenario's spawn rules.
+    """Draw every human's start and goal ``(n, 2)`` by the scenario's spawn rules (the compiled
+    rejection sampler :func:`crowdnav_mz._kernels.spawn`).
 
     Raises :class:`ScenarioError` naming the group when rejection sampling cannot place a human.
     """
+    from crowdnav_mz import _kernels
+
     n = s.n_humans
     starts = np.zeros((n, 2))
     goals = np.zeros((n, 2))
-    radii = np.empty(n + 1)
-    radii[0] = s.robot.radius_m
-    radii[1:] = s.human_radii()
-    placed_starts = np.empty((n + 1, 2))
-    placed_goals = np.empty((n + 1, 2))
-    placed_starts[0] = s.robot.start
-    placed_goals[0] = s.robot.goal
-    clearance = s.crowd.spawn_clearance_m
-    k = 0
-    for gi, g in enumerate(s.humans):
-        for _ in range(g.count):
-            m = k + 1  # agents already placed (robot + k humans)
-            min_dist = radii[:m] + g.radius_m + clearance
-            for _attempt in range(MAX_SPAWN_TRIES):
-                start, goal = _draw(g, rng)
-                d_start = np.hypot(*(placed_starts[:m] - start).T)
-                d_goal = np.hypot(*(placed_goals[:m] - goal).T)
-                ok = np.all(d_start >= min_dist) and np.all(d_goal >= min_dist)
-                if ok and g.spawn == "circle":
-                    ok = np.all(np.hypot(*(placed_goals[:m] - start).T) >= min_dist)
-                if ok:
-                    break
-            else:
-                raise ScenarioError(
-                    f"humans[{gi}]: could not place human {k} ({g.spawn} spawn) at least"
-                    f" {clearance} m from the others after {MAX_SPAWN_TRIES} tries;"
-                    f" lower humans[{gi}].count or crowd.spawn_clearance_m"
-                )
-            starts[k], goals[k] = start, goal
-            placed_starts[m], placed_goals[m] = start, goal
-            k += 1
+    arrays = _spawn_arrays(s)
+    failed = _kernels.spawn(rng, *arrays, float(s.robot.radius_m),
+                            np.array(s.robot.start, dtype=np.float64),
+                            np.array(s.robot.goal, dtype=np.float64),
+                            float(s.crowd.spawn_clearance_m), MAX_SPAWN_TRIES, starts, goals)
+    if failed >= 0:
+        gi = int(np.searchsorted(np.cumsum([g.count for g in s.humans]), failed, side="right"))
+        raise ScenarioError(
+            f"humans[{gi}]: could not place human {failed} ({s.humans[gi].spawn} spawn) at least"
+            f" {s.crowd.spawn_clearance_m} m from the others after {MAX_SPAWN_TRIES} tries;"
+            f" lower humans[{gi}].count or crowd.spawn_clearance_m"
+        )
     return starts, goals
 
 
-def _draw(g: HumanGroup, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    if g.spawn == "circle":
-        angle = rng.random() * 2 * math.pi
-        noise = (rng.random(2) - 0.5) * 2 * g.noise_m
-        start = g.circle_radius_m * np.array([math.cos(angle), math.sin(angle)]) + noise
-        return start, -start
-    half = g.square_width_m / 2
-    sign = 1.0 if rng.random() > 0.5 else -1.0
-    start = np.array([rng.random() * half * sign, (rng.random() - 0.5) * g.square_width_m])
-    if g.spawn == "static":
-        return start, start.copy()
-    goal = np.array([rng.random() * half * -sign, (rng.random() - 0.5) * g.square_width_m])
-    return start, goal
+def _spawn_arrays(s: Scenario) -> tuple[np.ndarray, ...]:
+    """Per-human spawn parameters as arrays: rule code, radius, circle radius, noise, width."""
+    def per_human(attr: str) -> np.ndarray:
+        return np.array([getattr(g, attr) for g in s.humans for _ in range(g.count)], dtype=np.float64)
+
+    rule = np.array([SPAWN_RULES.index(g.spawn) for g in s.humans for _ in range(g.count)],
+                    dtype=np.int64)
+    return (rule, per_human("radius_m"), per_human("circle_radius_m"), per_human("noise_m"),
+            per_human("square_width_m"))
 
 
 def draw_new_goal(s: Scenario, rng: np.random.Generator, human: int, goals: np.ndarray,
@@ -468,13 +448,9 @@ def draw_new_goal(s: Scenario, rng: np.random.Generator, human: int, goals: np.n
     Falls back to the last draw if no clear point is found in ``MAX_SPAWN_TRIES`` tries (a goal
     is a target, not a body, so an overlap there cannot cause a collision by itself).
     """
+    from crowdnav_mz import _kernels
+
     c = s.crowd
-    others = np.delete(goals, human, axis=0)
-    others = np.vstack([others, robot_goal[None]])
-    for _ in range(MAX_SPAWN_TRIES):
-        angle = rng.random() * 2 * math.pi
-        noise = (rng.random(2) - 0.5) * 2 * c.new_goal_noise_m
-        goal = c.new_goal_circle_radius_m * np.array([math.cos(angle), math.sin(angle)]) + noise
-        if np.all(np.hypot(*(others - goal).T) >= c.new_goal_clearance_m):
-            return goal
-    return goal
+    gx, gy = _kernels.new_goal(rng, int(human), goals, robot_goal, c.new_goal_circle_radius_m,
+                               c.new_goal_noise_m, c.new_goal_clearance_m, MAX_SPAWN_TRIES)
+    return np.array([gx, gy])

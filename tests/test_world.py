@@ -1,0 +1,94 @@
+"""The pymunk world: exact integration, obstacle contacts (swept circles), distances, ray casts."""
+
+import math
+
+import numpy as np
+import pytest
+
+import crowdnav_mz
+from crowdnav_mz.env import ROBOT
+from crowdnav_mz.world import World
+
+
+def test_integration_is_exact_and_state_is_a_copy():
+    w = World(np.array([0.3, 0.3]), time_step_s=0.25)
+    w.set_state(np.array([[0.1, 0.2], [1.0, -1.0]]))
+    v = np.array([[0.3, -0.7], [1e-3, 0.9]])
+    w.integrate(v)
+    assert w.position.tolist() == [[0.1 + 0.3 * 0.25, 0.2 + -0.7 * 0.25], [1.0 + 1e-3 * 0.25, -1.0 + 0.9 * 0.25]]
+    st = w.state()
+    st["position"][0] = 99.0
+    assert w.position[0, 0] != 99.0
+
+
+def test_pymunk_bodies_follow_the_arrays_lazily():
+    w = World(np.array([0.3, 0.2]))
+    w.set_state(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    w.integrate(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    w.sync()
+    assert tuple(w.bodies[0].position) == pytest.approx((0.25, 0.0))
+    assert len(w.space.shapes) == 2
+
+
+def test_wall_contact_with_swept_circle_and_distance():
+    wall = [(1.0, -5.0), (1.0, 5.0)]
+    w = World(np.array([0.3]), obstacles=[wall], time_step_s=0.25)
+    w.set_state(np.array([[0.0, 0.0]]))
+    assert w.obstacle_distance(0) == pytest.approx(0.7)
+    w.integrate(np.array([[1.0, 0.0]]))      # to x = 0.25: 0.45 m of clearance left
+    assert not w.obstacle_contact_during_step(0)
+    w.set_state(np.array([[0.5, 0.0]]))
+    w.integrate(np.array([[1.0, 0.0]]))      # x 0.5 -> 0.75: the circle reaches x = 1.05
+    assert w.obstacle_contact_during_step(0)
+    assert w.obstacle_distance(0) == pytest.approx(-0.05)
+
+
+def test_jumping_through_a_thin_wall_is_a_contact():
+    w = World(np.array([0.05]), obstacles=[[(0.0, -1.0), (0.0, 1.0)]], time_step_s=1.0)
+    w.set_state(np.array([[-0.5, 0.0]]))
+    w.integrate(np.array([[1.0, 0.0]]))      # ends at x = +0.5, clear of the wall at both ends
+    assert w.obstacle_distance(0) > 0
+    assert w.obstacle_contact_during_step(0)
+
+
+def test_polygon_obstacle_and_starting_inside():
+    square = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)]
+    w = World(np.array([0.1]), obstacles=[square], time_step_s=0.25)
+    w.set_state(np.array([[0.0, 0.0]]))
+    w.integrate(np.array([[0.0, 0.0]]))
+    assert w.obstacle_contact_during_step(0)
+    w.set_state(np.array([[2.0, 0.0]]))
+    assert w.obstacle_distance(0) == pytest.approx(1.4)
+
+
+def test_ray_cast_hits_agents_and_walls():
+    wall = [(3.0, -5.0), (3.0, 5.0)]
+    w = World(np.array([0.3, 0.5]), obstacles=[wall])
+    w.set_state(np.array([[0.0, 0.0], [0.0, 2.0]]))
+    d = w.ray_cast((0.0, 0.0), np.array([0.0, math.pi / 2, math.pi]), 10.0, exclude=0)
+    assert d.tolist() == pytest.approx([3.0, 1.5, 10.0])
+    d = w.ray_cast((0.0, 0.0), np.array([math.pi / 2]), 10.0, include_agents=False, exclude=0)
+    assert d.tolist() == pytest.approx([10.0])
+
+
+def test_bad_world_input():
+    with pytest.raises(ValueError, match="radii"):
+        World(np.array([0.3, -0.1]))
+    with pytest.raises(ValueError, match="at least two"):
+        World(np.array([0.3]), obstacles=[[(0.0, 0.0)]])
+
+
+def test_robot_hitting_a_scenario_wall_is_a_collision(scenario_file):
+    path = scenario_file('name = "walled"\n[robot]\nkinematics = "holonomic"\n'
+                         '[[obstacles]]\nvertices = [[-2.0, -3.5], [2.0, -3.5]]\n')
+    env = crowdnav_mz.parallel_env(path)
+    env.reset(seed=0)
+    up = 1 + 5 * 4 + 4  # holonomic heading pi/2, full speed
+    events = []
+    for _ in range(4):
+        _, _, term, _, info = env.step({ROBOT: up})
+        events.append(info[ROBOT]["event"])
+        if term[ROBOT]:
+            break
+    assert events == ["collision"]   # from y=-4 to -3.75: the circle reaches -3.45 > -3.5
+    assert info[ROBOT]["collided_with"] == "obstacle"
