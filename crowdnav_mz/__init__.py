@@ -7,6 +7,9 @@ Entry points, in PettingZoo's convention::
     aec = crowdnav_mz.env(scenario="complex")               # AEC view (parallel_to_aec)
     crowd = crowdnav_mz.policies.make("orca")               # a crowd model
     robot_env = crowdnav_mz.make_robot_env("complex", humans="orca")   # gymnasium.Env
+    robot_env = gymnasium.make("crowdnav_mz/CrowdNav-v0", scenario="complex")   # the same
+
+PettingZoo keeps no environment registry, so the entry points above are the registration.
 
 Importing the package (and building environments) does not import torch.
 """
@@ -44,5 +47,18 @@ def make_robot_env(scenario: str | Scenario = "complex", humans: Any = None, **o
     return RobotEnv(scenario, humans=humans, **options)
 
 
-__all__ = ["CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios", "env",
+ROBOT_ENV_ID = "crowdnav_mz/CrowdNav-v0"
+"""Gymnasium id of the single-robot view: ``gymnasium.make(ROBOT_ENV_ID, scenario="simple")``."""
+
+
+def _register_gymnasium() -> None:
+    import gymnasium
+
+    if ROBOT_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv")
+
+
+_register_gymnasium()
+
+__all__ = ["ROBOT_ENV_ID", "CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios", "env",
            "load_scenario", "make_robot_env", "parallel_env", "policies", "raw_env"]

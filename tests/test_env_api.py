@@ -92,3 +92,15 @@ def test_render_without_mode_warns_and_returns_none():
     env = crowdnav_mz.parallel_env("simple")
     env.reset(seed=0)
     assert env.render() is None
+
+
+def test_gymnasium_registration_and_checker():
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make(crowdnav_mz.ROBOT_ENV_ID, scenario="simple", humans="orca")
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (9 + 5 * 5,) and info["event"] == "running"
+    obs, reward, term, trunc, info = env.step(0)
+    assert isinstance(reward, float)
+    check_env(crowdnav_mz.make_robot_env("simple", humans="orca"), skip_render_check=True)
