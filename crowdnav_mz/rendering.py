@@ -450,7 +450,9 @@ def draw_frame(
         r = max(1.5, float(rp[i]))
         d.ellipse([x - r, y - r, x + r, y + r], fill=human_fill[i], outline=OUTLINE_COLOR,
                   width=1 if r < 8 else 2)
-        label_jobs.append((x, y, r, str(i)))
+        # humans are numbered in order, skipping the robot (agent 1 is human_0 when the robot is 0)
+        k = i if robot_index is None or i < robot_index else i - 1
+        label_jobs.append((x, y, r, str(k)))
 
     if robot_index is not None:
         x, y = pp[robot_index]

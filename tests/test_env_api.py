@@ -104,3 +104,14 @@ def test_gymnasium_registration_and_checker():
     obs, reward, term, trunc, info = env.step(0)
     assert isinstance(reward, float)
     check_env(crowdnav_mz.make_robot_env("simple", humans="orca"), skip_render_check=True)
+
+
+def test_render_human_mode_opens_a_window(monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = crowdnav_mz.make_robot_env("simple", humans="linear", render_mode="human")
+    env.reset(seed=0)
+    assert env.step(0)[0].shape == (34,)
+    assert env.env._window is not None
+    env.close()
+    assert env.env._window is None
