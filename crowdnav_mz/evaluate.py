@@ -128,8 +128,9 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
 
 
 def _json_default(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
+    """Numpy scalars and anything else json cannot encode become plain values or text."""
+    if hasattr(x, "item"):
+        return x.item()
     return str(x)
 
 

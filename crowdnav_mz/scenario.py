@@ -138,13 +138,6 @@ class Scenario:
     def human_spawn_rules(self) -> list[str]:
         return [g.spawn for g in self.humans for _ in range(g.count)]
 
-    def with_robot(self, **changes: Any) -> "Scenario":
-        """A copy with robot fields changed (validated like the file)."""
-        data = _scenario_to_dict(self)
-        for key, value in changes.items():
-            data["robot"][key] = value
-        return _parse(data, self.source)
-
 
 # --------------------------------------------------------------------------------------- loading
 _TOP_KEYS = {"name", "description", "time_step_s", "time_limit_s", "robot", "humans", "crowd",

@@ -92,3 +92,28 @@ def test_robot_hitting_a_scenario_wall_is_a_collision(scenario_file):
             break
     assert events == ["collision"]   # from y=-4 to -3.75: the circle reaches -3.45 > -3.5
     assert info[ROBOT]["collided_with"] == "obstacle"
+
+
+def test_step_kernel_agrees_with_the_reference_closest_approach():
+    """The env's compiled step (crowdnav_mz._kernels.advance) and World.closest_approach_to
+    compute the same closest approaches; integration agrees bit for bit."""
+    from crowdnav_mz import _kernels
+
+    rng = np.random.default_rng(0)
+    n = 12
+    pos = rng.uniform(-4, 4, (n + 1, 2))
+    vel = rng.uniform(-1, 1, (n + 1, 2))
+    radius = rng.uniform(0.2, 0.4, n + 1)
+    goals = rng.uniform(-4, 4, (n, 2))
+    new_pos = np.empty_like(pos)
+    d_robot, gap, gb, ga = (np.empty(n) for _ in range(4))
+    _kernels.advance(pos, vel, radius, 0.25, np.array([0.0, 4.0]), goals, new_pos, d_robot, gap, gb, ga)
+    w = World(radius, time_step_s=0.25)
+    w.set_state(pos)
+    w.integrate(vel)
+    assert np.array_equal(new_pos, w.position)
+    assert d_robot == pytest.approx(w.closest_approach_to(0, slice(1, None)), abs=1e-12)
+    d = np.hypot(*(w.position[1:, None] - w.position[None, 1:]).transpose(2, 0, 1)) \
+        - radius[1:, None] - radius[None, 1:]
+    np.fill_diagonal(d, np.inf)
+    assert gap == pytest.approx(d.min(axis=1), abs=1e-12)
