@@ -78,14 +78,11 @@ class ORCARobot:
         single = np.ndim(obs) == 1
         rows = self.joint_state_rows(obs)
         o = self._orca
+        # The kernel inflates every radius (own and neighbours') by margin + its safety argument;
+        # with safety on the humans only, joint_state_rows has already added it to their radii.
         own_safety = o.safety_space_m if self.safety_on == "both" else 0.0
-        if self.safety_on == "both":
-            # The kernel inflates every radius (own and neighbours') by margin + safety.
-            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
-                              o.time_horizon_s, o.radius_margin_m, own_safety, o._max_speed_arg)
-        else:
-            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
-                              o.time_horizon_s, o.radius_margin_m, 0.0, o._max_speed_arg)
+        v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
+                          o.time_horizon_s, o.radius_margin_m, own_safety, o._max_speed_arg)
         return v[0] if single else v
 
     def params(self) -> dict[str, Any]:

@@ -141,11 +141,24 @@ def test_non_stop_human_gets_new_goal_after_two_steps_and_stops(scenario_file):
     assert obs["human_0"][5:7].tolist() == pytest.approx(new_goal.tolist())
 
 
-def test_human_reward_progress_and_collision(scenario_file):
+def test_human_reward_progress(scenario_file):
     env = one_human_env(scenario_file)
     env.set_state(human_positions=[[3.0, 0.0]], human_goals=[[-3.0, 0.0]])
     _, rew, _, _, _ = step(env, 0, human_velocity=(-1.0, 0.0))
     assert rew["human_0"] == pytest.approx(0.2 * 0.25)
+
+
+def test_human_human_overlap_costs_the_collision_penalty(scenario_file):
+    env = crowdnav_mz.parallel_env(scenario_file(ONE_HUMAN.replace("count = 1", "count = 2")))
+    env.reset(seed=0)
+    # Two standing humans 0.5 m apart (radii 0.3 + 0.3): both overlap; robot far away.
+    env.set_state(human_positions=[[2.0, 0.0], [2.5, 0.0]], human_goals=[[-3.0, 3.0], [3.0, -3.0]])
+    _, rew, term, _, info = env.step({ROBOT: 0, "human_0": np.zeros(2), "human_1": np.zeros(2)})
+    assert rew["human_0"] == pytest.approx(-0.25) and rew["human_1"] == pytest.approx(-0.25)
+    assert info[ROBOT]["event"] == "running" and not term[ROBOT]  # human-human is not terminal
+    env.set_state(human_positions=[[2.0, 0.0], [2.7, 0.0]])
+    _, rew, *_ = env.step({ROBOT: 0, "human_0": np.zeros(2), "human_1": np.zeros(2)})
+    assert rew["human_0"] == pytest.approx(0.0) and rew["human_1"] == pytest.approx(0.0)
 
 
 def test_observations_are_the_documented_frames(scenario_file):
