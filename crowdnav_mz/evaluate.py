@@ -1,9 +1,9 @@
 """Evaluate a robot on test episodes: ``python -m crowdnav_mz.evaluate --robot orca --scenario complex``.
 
-Runs ``--episodes`` episodes on the *test* split (seeds ``--first-seed …``; the train and
-validation splits draw from other streams, see :mod:`crowdnav_mz.env`), with the crowd model
-``--humans`` (default: the scenario's), and prints the metrics of SPEC section 6
-(:mod:`crowdnav_mz.metrics`): success / collision / timeout rates with 95 % intervals,
+Runs ``--episodes`` episodes of the robot ``--robot`` (or a trained one, ``--checkpoint PATH``)
+on the *test* split (seeds ``--first-seed …``; the train and validation splits draw from other
+streams, see :mod:`crowdnav_mz.env`), with the crowd model ``--humans`` (default: the
+scenario's), and prints the metrics of SPEC section 6 (:mod:`crowdnav_mz.metrics`): success / collision / timeout rates with 95 % intervals,
 navigation time, average return and discomfort. ``--json PATH`` also writes them, with the
 per-episode records when ``--per-episode`` is given.
 """
@@ -151,6 +151,9 @@ def _progress(total: int, enabled: bool, desc: str):
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="orca", help="robot agent: orca, or package.module:Class")
+    p.add_argument("--checkpoint", default=None,
+                   help="evaluate a trained robot from this checkpoint (best.pt / last.pt of a"
+                        " training run) instead of --robot")
     p.add_argument("--scenario", default="complex", help="scenario name or path to a .toml file")
     p.add_argument("--humans", default=None,
                    help="crowd model: orca, linear, or package.module:Class (default: the scenario's)")
@@ -161,10 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     try:
-        robot = make_robot(args.robot)
+        if args.checkpoint:
+            from crowdnav_mz.agents.d3qn import D3QNRobot
+
+            robot = D3QNRobot.from_checkpoint(args.checkpoint)
+        else:
+            robot = make_robot(args.robot)
         result = evaluate(robot, args.scenario, args.humans, args.episodes, args.first_seed,
                           progress=not args.no_progress)
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, FileNotFoundError) as exc:
         p.error(str(exc))
     print(format_summary(result["summary"]))
     if args.json:

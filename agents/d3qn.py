@@ -1,0 +1,313 @@
+"""The D3QN learner of SG-D3QN and Hyp²Nav (SPEC section 5) and the robot that acts with it.
+
+:class:`D3QNLearner` holds the Q network and its target copy, the state predictor, the curiosity
+module and their optimisers, and does one training step on a batch of real transitions:
+
+* **Double DQN, 1-step, MSE.** ``y = r + r_int + γ̄ (1 − done) Q_target(s', argmax_a Q(s', a))``
+  with ``γ̄ = γ^(dt·v_pref)`` (γ = 0.9 per second). ``done`` is true only for collisions and
+  successes: a time-out truncates, it does not terminate, so its last transition bootstraps.
+* **Simulated transitions (SG-D3QN).** Each sampled state is also rolled one step with its
+  top-5 actions under Q, with the humans' true next states and the analytic reward of
+  :mod:`crowdnav_mz.agents.planning`; their TD error is added as a second loss term of equal
+  weight (the reference takes a second optimiser step on it instead).
+* **Intrinsic rewards computed fresh** for every sampled (and simulated) transition by the
+  current curiosity module, never stored in the replay buffer. HyperCuriosity and ICM are trained
+  on the real transitions of each batch with their own Adam (lr 1e-4); RE3 is not trained.
+* The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
+
+:class:`D3QNRobot` acts with depth-1, width-10 planning: the 10 actions of highest Q are
+re-scored as ``(r̂ + γ̄ (1 − donê) max_a' Q(ŝ', a') + Q(s, a)) / 2``, ``ŝ'`` and ``r̂`` from the
+state predictor and the reward estimator. The learner's exploration is ε-greedy only without
+curiosity (ε from 0.5 to 0.1 over 4,000 episodes); with curiosity ε = 0.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from crowdnav_mz.agents.networks import (N_ACTIONS, ModelConfig, QNetwork, StatePredictor,
+                                         count_parameters, make_curiosity)
+from crowdnav_mz.agents.planning import Lookahead, RewardWeights
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training values (SPEC section 5 defaults)."""
+
+    gamma_per_s: float = 0.9
+    batch_size: int = 100
+    batches_per_episode: int = 50
+    buffer_size: int = 100_000
+    lr: float = 1e-3
+    predictor_lr: float = 1e-3
+    curiosity_lr: float = 1e-4
+    target_update_episodes: int = 500
+    epsilon_start: float = 0.5
+    epsilon_end: float = 0.1
+    epsilon_decay_episodes: int = 4000
+    planning_width: int = 10
+    simulated_width: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",
+                     "planning_width", "simulated_width"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "simulated_width" else 1):
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.planning_width > N_ACTIONS or self.simulated_width > N_ACTIONS:
+            raise ValueError(f"planning_width and simulated_width must be at most {N_ACTIONS}")
+        if not 0 < self.gamma_per_s <= 1:
+            raise ValueError(f"gamma_per_s must be in (0, 1], got {self.gamma_per_s}")
+        for name in ("lr", "predictor_lr", "curiosity_lr"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def epsilon(self, episode: int, curiosity: str) -> float:
+        if curiosity != "none":
+            return 0.0
+        frac = min(1.0, episode / max(1, self.epsilon_decay_episodes))
+        return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
+
+
+class ReplayBuffer:
+    """Uniform replay of ``(obs, action, reward, done, next_obs)``, a ring of fixed capacity."""
+
+    def __init__(self, capacity: int, obs_dim: int) -> None:
+        self.capacity, self.obs_dim = int(capacity), int(obs_dim)
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.action = np.zeros(capacity, np.int64)
+        self.reward = np.zeros(capacity, np.float32)
+        self.done = np.zeros(capacity, np.float32)
+        self.size = 0
+        self.cursor = 0
+
+    def add(self, obs, action: int, reward: float, done: bool, next_obs) -> None:
+        i = self.cursor
+        self.obs[i] = obs
+        self.next_obs[i] = next_obs
+        self.action[i] = action
+        self.reward[i] = reward
+        self.done[i] = float(done)
+        self.cursor = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, Tensor]:
+        idx = rng.integers(0, self.size, size=batch_size)
+        return {"obs": torch.from_numpy(self.obs[idx]), "action": torch.from_numpy(self.action[idx]),
+                "reward": torch.from_numpy(self.reward[idx]), "done": torch.from_numpy(self.done[idx]),
+                "next_obs": torch.from_numpy(self.next_obs[idx])}
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.size
+        return {"capacity": self.capacity, "obs_dim": self.obs_dim, "size": n, "cursor": self.cursor,
+                "obs": self.obs[:n].copy(), "next_obs": self.next_obs[:n].copy(),
+                "action": self.action[:n].copy(), "reward": self.reward[:n].copy(),
+                "done": self.done[:n].copy()}
+
+    @classmethod
+    def from_state_dict(cls, d: dict[str, Any]) -> "ReplayBuffer":
+        buf = cls(d["capacity"], d["obs_dim"])
+        n = d["size"]
+        for k in ("obs", "next_obs", "action", "reward", "done"):
+            getattr(buf, k)[:n] = d[k]
+        buf.size, buf.cursor = n, d["cursor"]
+        return buf
+
+
+def _q_select(q: Tensor, action: Tensor) -> Tensor:
+    return q.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+
+
+class D3QNLearner:
+    """Networks, optimisers and the training step. ``time_step_s`` and ``v_pref`` fix γ̄; the
+    reward weights are the scenario's (they define the simulated transitions' rewards)."""
+
+    def __init__(self, model: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig(), *,
+                 time_step_s: float = 0.25, v_pref: float = 1.0,
+                 reward_weights: RewardWeights = RewardWeights()) -> None:
+        self.model_config, self.train_config = model, train
+        self.time_step_s, self.v_pref = float(time_step_s), float(v_pref)
+        self.gamma_bar = train.gamma_per_s ** (self.time_step_s * self.v_pref)
+        self.lookahead = Lookahead(self.time_step_s, reward_weights)
+        self.reward_weights = reward_weights
+        self.q = QNetwork(model)
+        self.q_target = copy.deepcopy(self.q)
+        for p in self.q_target.parameters():
+            p.requires_grad_(False)
+        self.predictor = StatePredictor(self.time_step_s)
+        self.curiosity = make_curiosity(model)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=train.lr, fused=True)
+        self.predictor_opt = torch.optim.Adam(self.predictor.parameters(), lr=train.predictor_lr, fused=True)
+        trainable = [p for p in self.curiosity.parameters() if p.requires_grad] if self.curiosity else []
+        self.curiosity_opt = torch.optim.Adam(trainable, lr=train.curiosity_lr, fused=True) if trainable else None
+        self.updates = 0
+
+    # ------------------------------------------------------------------------- sizes
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters of each part and in total (the target copy is not counted)."""
+        c = {"encoder": count_parameters(self.q.encoder), "head": count_parameters(self.q.head),
+             "state_predictor": count_parameters(self.predictor),
+             "curiosity": count_parameters(self.curiosity)}
+        c["total"] = sum(c.values())
+        return c
+
+    # ----------------------------------------------------------------------- acting
+    @torch.inference_mode()
+    def plan(self, obs: Tensor) -> Tensor:
+        """Planned actions ``(B,)`` for observations ``(B, D)`` (depth 1, width ``planning_width``).
+
+        The look-ahead states of all 81 actions go through the Q network in the same call as the
+        current states (one network call instead of two; only the top ``planning_width`` are
+        scored, so the result is that of width-limited planning)."""
+        b, d = obs.shape
+        humans_next = self.predictor(obs)                                  # (B, n, 5)
+        a = torch.arange(N_ACTIONS).repeat(b)
+        obs_a = obs.repeat_interleave(N_ACTIONS, 0)
+        hn_a = humans_next.repeat_interleave(N_ACTIONS, 0)
+        nxt = self.lookahead.next_observation(obs_a, a, hn_a)
+        r, done = self.lookahead.estimate_reward(obs_a, a, hn_a)
+        q_all = self.q(torch.cat([obs, nxt]))
+        q, q_next = q_all[:b], q_all[b:].max(-1).values.reshape(b, N_ACTIONS)
+        score = (r.reshape(b, N_ACTIONS) + self.gamma_bar * (~done).reshape(b, N_ACTIONS) * q_next
+                 + q) / 2
+        top = q.topk(self.train_config.planning_width, dim=-1).indices     # (B, w)
+        best = score.gather(1, top).argmax(-1)
+        return top.gather(1, best[:, None]).squeeze(1)
+
+    # --------------------------------------------------------------------- learning
+    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+        """One training step on a batch of real transitions; returns the losses."""
+        tc = self.train_config
+        obs, action = batch["obs"], batch["action"]
+        reward, done, next_obs = batch["reward"], batch["done"], batch["next_obs"]
+        b = obs.shape[0]
+        la = self.lookahead
+        humans_next = la.previous_frame_humans(obs, action, next_obs)
+
+        q_all = self.q(obs)
+        k = tc.simulated_width
+        with torch.no_grad():
+            rows = torch.arange(b)
+            obs_index = rows
+            all_next, all_action = next_obs, action
+            all_reward, all_done = reward, done
+            if k:
+                sim_action = q_all.detach().topk(k, dim=-1).indices.reshape(-1)   # (B·k,)
+                sim_index = rows.repeat_interleave(k)
+                sim_obs = obs[sim_index]
+                sim_next = la.next_observation(sim_obs, sim_action, humans_next[sim_index])
+                sim_reward, sim_done = la.estimate_reward(sim_obs, sim_action, humans_next[sim_index])
+                obs_index = torch.cat([rows, sim_index])
+                all_next = torch.cat([next_obs, sim_next])
+                all_action = torch.cat([action, sim_action])
+                all_reward = torch.cat([reward, sim_reward])
+                all_done = torch.cat([done, sim_done.float()])
+            intrinsic = (self.curiosity.intrinsic_reward(obs, all_action, all_next, obs_index)
+                         if self.curiosity is not None else torch.zeros_like(all_reward))
+            best_next = self.q(all_next).argmax(-1)
+            q_next = _q_select(self.q_target(all_next), best_next)
+            target = all_reward + intrinsic + self.gamma_bar * (1.0 - all_done) * q_next
+        q_taken = _q_select(q_all, action)
+        real_loss = F.mse_loss(q_taken, target[:b])
+        loss = real_loss
+        sim_loss = torch.zeros(())
+        if k:
+            q_sim = q_all.gather(1, sim_action.reshape(b, k)).reshape(-1)
+            sim_loss = F.mse_loss(q_sim, target[b:])
+            loss = real_loss + sim_loss
+        self.q_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.q_opt.step()
+
+        pred_loss = torch.zeros(())
+        if humans_next.shape[1]:
+            pred_loss = F.mse_loss(self.predictor(obs), humans_next)
+            self.predictor_opt.zero_grad(set_to_none=True)
+            pred_loss.backward()
+            self.predictor_opt.step()
+
+        cur_loss = torch.zeros(())
+        if self.curiosity_opt is not None:
+            cur_loss = self.curiosity.loss(obs, action, next_obs)
+            self.curiosity_opt.zero_grad(set_to_none=True)
+            cur_loss.backward()
+            self.curiosity_opt.step()
+        self.updates += 1
+        return {"td": real_loss.item(), "td_simulated": sim_loss.item(),
+                "predictor": pred_loss.item(), "curiosity": cur_loss.item(),
+                "intrinsic_reward": float(intrinsic[:b].mean())}
+
+    def update_target(self) -> None:
+        self.q_target.load_state_dict(self.q.state_dict())
+
+    # ------------------------------------------------------------------ persistence
+    def networks_state(self) -> dict[str, Any]:
+        return {"q": self.q.state_dict(), "predictor": self.predictor.state_dict(),
+                "curiosity": self.curiosity.state_dict() if self.curiosity is not None else None}
+
+    def load_networks(self, state: dict[str, Any]) -> None:
+        self.q.load_state_dict(state["q"])
+        self.predictor.load_state_dict(state["predictor"])
+        if self.curiosity is not None and state.get("curiosity") is not None:
+            self.curiosity.load_state_dict(state["curiosity"])
+
+    def training_state(self) -> dict[str, Any]:
+        s = {"networks": self.networks_state(), "q_target": self.q_target.state_dict(),
+             "q_opt": self.q_opt.state_dict(), "predictor_opt": self.predictor_opt.state_dict(),
+             "updates": self.updates}
+        if self.curiosity_opt is not None:
+            s["curiosity_opt"] = self.curiosity_opt.state_dict()
+        return s
+
+    def load_training_state(self, s: dict[str, Any]) -> None:
+        self.load_networks(s["networks"])
+        self.q_target.load_state_dict(s["q_target"])
+        self.q_opt.load_state_dict(s["q_opt"])
+        self.predictor_opt.load_state_dict(s["predictor_opt"])
+        if self.curiosity_opt is not None:
+            self.curiosity_opt.load_state_dict(s["curiosity_opt"])
+        self.updates = s["updates"]
+
+
+class D3QNRobot:
+    """A trained (or training) learner as a robot agent for :func:`crowdnav_mz.evaluate.run_episodes`:
+    ``act(obs)`` returns the planned action index (unicycle kinematics)."""
+
+    kinematics = "unicycle"
+
+    def __init__(self, learner: D3QNLearner, name: str = "hyp2nav") -> None:
+        self.learner = learner
+        self.name = name
+
+    @classmethod
+    def from_checkpoint(cls, path, map_location: str = "cpu") -> "D3QNRobot":
+        from crowdnav_mz.agents.checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(path, map_location)
+        return cls(ckpt.learner, name=ckpt.label)
+
+    def bind(self, env: Any) -> None:
+        if getattr(env, "kinematics", "unicycle") != "unicycle":
+            raise ValueError(f"the D3QN robot acts with unicycle kinematics; the scenario uses"
+                             f" {env.kinematics!r}")
+        if not math.isclose(float(env.dt), self.learner.time_step_s):
+            raise ValueError(f"the robot was trained with a {self.learner.time_step_s} s time step;"
+                             f" the scenario has {env.dt} s")
+
+    def reset(self, seed: int | None = None) -> None:
+        """The planner is deterministic; nothing to reset."""
+
+    def act(self, obs: np.ndarray) -> int | np.ndarray:
+        single = np.ndim(obs) == 1
+        x = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)
+        a = self.learner.plan(x).numpy()
+        return int(a[0]) if single else a

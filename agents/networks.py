@@ -1,0 +1,439 @@
+"""The networks of Hyp²Nav and of its Euclidean baselines (SPEC section 4), all from the same parts.
+
+Inputs are batches of robot observations ``(B, 9 + 5n)`` in the environment's layout
+(:mod:`crowdnav_mz.env`): the rotated joint state, robot row first, then ``n`` human rows
+``(px, py, vx, vy, r_h + r_robot)``. ``n`` may be any number, 0 included: the graph has one node
+per agent.
+
+Parts
+-----
+* :class:`GraphEncoder` — robot MLP 9→64→32 and human MLP 5→64→32 (ReLU after each layer), two
+  attention layers that score node pairs with an MLP 64→64→1 on concatenated features, then
+  LeakyReLU(0.04) and a row softmax, with no feature projection; humans do not attend to the
+  robot; output ``X + H1 + H2``. The robot's row is the 32-d state embedding. 13,634 parameters.
+* :class:`HyperPlannerHead` — exp map at the origin, hyperbolic linear 32→32, hyperbolic ReLU,
+  hyperbolic linear 32→E; the E-d point of the ball is read out through the log map into a value
+  stream E→32→1 and an advantage stream E→32→81; ``Q = V + A − mean_a A`` per sample.
+  3,826 + 97·E parameters.
+* :class:`EuclideanHead` — the same head with ordinary linear layers (the paper's Euclidean
+  counterpart at embedding size E); same parameter count.
+* :class:`DuelingHead` — SG-D3QN's own dueling head (32→128→128; streams 128→128→1 and
+  128→128→81): 64,338 parameters.
+* :class:`StatePredictor` — its own graph encoder and an MLP 32→64→5 on each human node, predicting
+  the human's next observable state (in the current observation frame) as a correction to a
+  constant-velocity step. 16,071 parameters.
+* :class:`HyperCuriosity`, :class:`ICM`, :class:`RE3` — the curiosity modules (see each).
+
+Every hyperbolic part takes the curvature ``c`` of the model it belongs to (one float, stored in
+the model config, the same for every layer and map).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from crowdnav_mz.agents import hyperbolic as hyp
+from crowdnav_mz.agents._attention_kernels import pair_attention
+
+ROBOT_DIM = 9
+HUMAN_DIM = 5
+N_ACTIONS = 81
+NODE_DIM = 32
+ATTENTION_SLOPE = 0.04
+
+
+def split_obs(obs: Tensor) -> tuple[Tensor, Tensor]:
+    """``(B, 9 + 5n)`` → robot ``(B, 9)`` and humans ``(B, n, 5)``."""
+    extra = obs.shape[-1] - ROBOT_DIM
+    if extra < 0 or extra % HUMAN_DIM:
+        raise ValueError(f"a robot observation has 9 + 5n entries, got {obs.shape[-1]}")
+    return obs[:, :ROBOT_DIM], obs[:, ROBOT_DIM:].reshape(obs.shape[0], extra // HUMAN_DIM, HUMAN_DIM)
+
+
+def mlp(dims: list[int], last_relu: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(dims, dims[1:])):
+        layers.append(nn.Linear(a, b))
+        if last_relu or i < len(dims) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+# ----------------------------------------------------------------------------------- encoder
+class PairAttention(nn.Module):
+    """One attention layer: ``e_ij = LeakyReLU(w2·ReLU(W1 [x_i, x_j] + b1) + b2)``, row softmax
+    over the allowed pairs, ``H' = A H``. ``W1 [x_i, x_j]`` is computed as ``W1a x_i + W1b x_j``,
+    the rest by the fused kernel of :mod:`crowdnav_mz.agents._attention_kernels` (the
+    ``(B, N, N, 64)`` hidden layer is never stored)."""
+
+    def __init__(self, dim: int = NODE_DIM) -> None:
+        super().__init__()
+        self.dim = dim
+        self.score_hidden = nn.Linear(2 * dim, 2 * dim)
+        self.score_out = nn.Linear(2 * dim, 1)
+
+    def forward(self, x: Tensor, allowed: np.ndarray, rows: int | None = None
+                ) -> tuple[Tensor, Tensor]:
+        """``H' = A x`` for the first ``rows`` nodes (default: all) and their weights ``A``."""
+        w = self.score_hidden.weight
+        q = x if rows is None else x[:, :rows]
+        left = F.linear(q, w[:, : self.dim], self.score_hidden.bias)     # (B, M, 2D)
+        right = F.linear(x, w[:, self.dim:])                             # (B, N, 2D)
+        a = pair_attention(left, right, self.score_out.weight[0], self.score_out.bias,
+                           ATTENTION_SLOPE, allowed[: q.shape[1]])
+        return torch.matmul(a, x), a
+
+
+class GraphEncoder(nn.Module):
+    """Crowd graph → node features ``(B, 1 + n, 32)``; row 0 is the robot's state embedding."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.robot_mlp = mlp([ROBOT_DIM, 64, NODE_DIM], last_relu=True)
+        self.human_mlp = mlp([HUMAN_DIM, 64, NODE_DIM], last_relu=True)
+        self.attention = nn.ModuleList([PairAttention(), PairAttention()])
+        self.last_attention: Tensor | None = None
+
+    @staticmethod
+    @functools.lru_cache(maxsize=64)
+    def allowed_pairs(n_nodes: int) -> np.ndarray:
+        """Which node ``j`` node ``i`` may attend to: all, except humans to the robot (node 0)."""
+        m = np.ones((n_nodes, n_nodes), dtype=np.bool_)
+        m[1:, 0] = False
+        return m
+
+    def forward(self, obs: Tensor, robot_only: bool = False) -> Tensor:
+        """Node features ``X + H1 + H2`` ``(B, 1 + n, 32)``; with ``robot_only`` just the robot's
+        row ``(B, 1, 32)`` (the second layer is then evaluated for that row alone)."""
+        robot, humans = split_obs(obs)
+        x = self.robot_mlp(robot).unsqueeze(1)
+        if humans.shape[1]:
+            x = torch.cat([x, self.human_mlp(humans)], dim=1)
+        allowed = self.allowed_pairs(x.shape[1])
+        h1, a1 = self.attention[0](x, allowed)
+        rows = 1 if robot_only else None
+        h2, _ = self.attention[1](h1, allowed, rows)
+        self.last_attention = a1[:, 0].detach()
+        if robot_only:
+            return x[:, :1] + h1[:, :1] + h2
+        return x + h1 + h2
+
+    def embed(self, obs: Tensor) -> Tensor:
+        """The robot's 32-d state embedding ``(B, 32)``."""
+        return self.forward(obs, robot_only=True)[:, 0]
+
+
+# -------------------------------------------------------------------------------------- heads
+class _Dueling(nn.Module):
+    """Value stream ``E→32→1`` and advantage stream ``E→32→81``; per-sample advantage mean."""
+
+    def __init__(self, dim: int, hidden: int = 32, n_actions: int = N_ACTIONS) -> None:
+        super().__init__()
+        self.value = mlp([dim, hidden, 1])
+        self.advantage = mlp([dim, hidden, n_actions])
+
+    def forward(self, z: Tensor) -> Tensor:
+        a = self.advantage(z)
+        return self.value(z) + a - a.mean(dim=-1, keepdim=True)
+
+
+class HyperPlannerHead(nn.Module):
+    """Hyp²Nav's policy head: the state embedding mapped into the Poincaré ball and through two
+    hyperbolic linear layers to an E-d point (the *hyperbolic embedding*, whose distance from the
+    origin the paper analyses), read out by the dueling streams."""
+
+    def __init__(self, embedding_dim: int, curvature: float = 1.0) -> None:
+        super().__init__()
+        self.curvature = float(curvature)
+        self.hyp1 = hyp.HypLinear(NODE_DIM, NODE_DIM)
+        self.hyp2 = hyp.HypLinear(NODE_DIM, embedding_dim)
+        self.dueling = _Dueling(embedding_dim)
+
+    def embed(self, s: Tensor) -> Tensor:
+        """The E-d point of the ball for state embeddings ``s`` ``(B, 32)``."""
+        c = self.curvature
+        z = self.hyp1(hyp.expmap0(s, c), c)
+        return self.hyp2(hyp.hyp_relu(z, c), c)
+
+    def forward(self, s: Tensor) -> Tensor:
+        return self.dueling(hyp.logmap0(self.embed(s), self.curvature))
+
+
+class EuclideanHead(nn.Module):
+    """The Euclidean counterpart of :class:`HyperPlannerHead`: linear 32→32, ReLU, linear 32→E,
+    then the same dueling streams."""
+
+    def __init__(self, embedding_dim: int) -> None:
+        super().__init__()
+        self.lin1 = nn.Linear(NODE_DIM, NODE_DIM)
+        self.lin2 = nn.Linear(NODE_DIM, embedding_dim)
+        self.dueling = _Dueling(embedding_dim)
+
+    def embed(self, s: Tensor) -> Tensor:
+        return self.lin2(torch.relu(self.lin1(s)))
+
+    def forward(self, s: Tensor) -> Tensor:
+        return self.dueling(self.embed(s))
+
+
+class DuelingHead(nn.Module):
+    """SG-D3QN's dueling head: features 32→128→128, value 128→128→1, advantage 128→128→81 (the
+    advantage mean is taken per sample, not over the batch as in the reference code)."""
+
+    def __init__(self, hidden: int = 128) -> None:
+        super().__init__()
+        self.features = mlp([NODE_DIM, hidden, hidden], last_relu=True)
+        self.dueling = _Dueling(hidden, hidden)
+
+    def embed(self, s: Tensor) -> Tensor:
+        return self.features(s)
+
+    def forward(self, s: Tensor) -> Tensor:
+        return self.dueling(self.features(s))
+
+
+# ---------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class ModelConfig:
+    """What a checkpoint needs to rebuild the model.
+
+    ``agent``: ``"hyp2nav"`` (HyperPlanner head) or ``"sgd3qn"`` (Euclidean). ``embedding_dim``:
+    E of the head; for ``sgd3qn`` ``None`` selects SG-D3QN's own 128-wide dueling head, an integer
+    the Euclidean mirror of the HyperPlanner head. ``curiosity``: ``"hyper"``, ``"icm"``,
+    ``"re3"`` or ``"none"``. ``curvature``: c of every hyperbolic map and layer.
+    """
+
+    agent: str = "hyp2nav"
+    embedding_dim: int | None = 2
+    curiosity: str = "hyper"
+    curvature: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.agent not in ("hyp2nav", "sgd3qn"):
+            raise ValueError(f"agent must be 'hyp2nav' or 'sgd3qn', got {self.agent!r}")
+        if self.curiosity not in ("hyper", "icm", "re3", "none"):
+            raise ValueError(f"curiosity must be one of hyper, icm, re3, none, got {self.curiosity!r}")
+        if self.embedding_dim is None:
+            if self.agent == "hyp2nav":
+                raise ValueError("the hyp2nav agent needs an embedding dimension (E >= 1)")
+        elif isinstance(self.embedding_dim, bool) or int(self.embedding_dim) != self.embedding_dim \
+                or self.embedding_dim < 1:
+            raise ValueError(f"embedding_dim must be a positive integer, got {self.embedding_dim!r}")
+        if not (isinstance(self.curvature, (int, float)) and math.isfinite(self.curvature)
+                and self.curvature > 0):
+            raise ValueError(f"curvature must be a positive finite number, got {self.curvature!r}")
+
+    @property
+    def curiosity_dim(self) -> int:
+        """E of HyperCuriosity: the head's E, or 2 when the head has none."""
+        return self.embedding_dim or 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class QNetwork(nn.Module):
+    """Graph encoder + head: ``Q(s, ·)`` ``(B, 81)`` for observations ``(B, 9 + 5n)``."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.encoder = GraphEncoder()
+        if config.agent == "hyp2nav":
+            self.head: nn.Module = HyperPlannerHead(config.embedding_dim, config.curvature)
+        elif config.embedding_dim is None:
+            self.head = DuelingHead()
+        else:
+            self.head = EuclideanHead(config.embedding_dim)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.head(self.encoder.embed(obs))
+
+    def embedding(self, obs: Tensor) -> Tensor:
+        """The head's embedding (for Hyp²Nav: the point of the ball)."""
+        return self.head.embed(self.encoder.embed(obs))
+
+
+class StatePredictor(nn.Module):
+    """Next human states ``(B, n, 5)`` in the *current* observation frame, from the current
+    observation: a constant-velocity step corrected by an MLP on each human's node feature."""
+
+    def __init__(self, time_step_s: float = 0.25) -> None:
+        super().__init__()
+        self.time_step_s = float(time_step_s)
+        self.encoder = GraphEncoder()
+        self.motion = mlp([NODE_DIM, 64, HUMAN_DIM])
+
+    def forward(self, obs: Tensor) -> Tensor:
+        _, humans = split_obs(obs)
+        if humans.shape[1] == 0:
+            return humans
+        delta = self.motion(self.encoder(obs)[:, 1:])
+        base = torch.cat([humans[..., :2] + self.time_step_s * humans[..., 2:4], humans[..., 2:]], -1)
+        return base + delta
+
+
+# ---------------------------------------------------------------------------------- curiosity
+def _features_of_both(features, obs: Tensor, next_obs: Tensor, index: Tensor | None):
+    """``φ(obs)`` (gathered by ``index``) and ``φ(next_obs)`` from one batched call (when the two
+    have the same number of humans), which halves the per-call overhead."""
+    if obs.shape[1] == next_obs.shape[1]:
+        both = features(torch.cat([obs, next_obs]))
+        phi, phi_next = both[: obs.shape[0]], both[obs.shape[0]:]
+    else:
+        phi, phi_next = features(obs), features(next_obs)
+    return (phi if index is None else phi[index]), phi_next
+
+
+class HyperCuriosity(nn.Module):
+    """Hyperbolic curiosity (SPEC section 4): feature net φ (own graph encoder, exp0, hyperbolic
+    linear 32→2E, hyperbolic ReLU, hyperbolic linear 2E→E), forward model
+    ``[log0 φ(s), onehot(a)] → exp0 → (E+81)→64→32 (hyperbolic linear), ReLU, 32→E``, inverse model
+    ``[φ(s), φ(s')]`` → 2E→32→E, ReLU, E→81 logits (on the log-mapped features).
+
+    Loss ``(1−β)·CE + β·mean d_P(φ(s'), f̂)``; intrinsic reward ``η·d_P(φ(s'), f̂)``.
+    21,075 + 342·E + 2·E² parameters."""
+
+    def __init__(self, embedding_dim: int = 2, curvature: float = 1.0, beta: float = 0.2,
+                 eta: float = 0.1) -> None:
+        super().__init__()
+        e = embedding_dim
+        self.curvature, self.beta, self.eta = float(curvature), float(beta), float(eta)
+        self.encoder = GraphEncoder()
+        self.f1 = hyp.HypLinear(NODE_DIM, 2 * e)
+        self.f2 = hyp.HypLinear(2 * e, e)
+        self.fwd1 = hyp.HypLinear(e + N_ACTIONS, 64)
+        self.fwd2 = hyp.HypLinear(64, 32)
+        self.fwd3 = hyp.HypLinear(32, e)
+        self.inverse = mlp([2 * e, 32, e, N_ACTIONS])
+
+    def features(self, obs: Tensor) -> Tensor:
+        c = self.curvature
+        z = self.f1(hyp.expmap0(self.encoder.embed(obs), c), c)
+        return self.f2(hyp.hyp_relu(z, c), c)
+
+    def predict(self, phi: Tensor, action: Tensor) -> Tensor:
+        c = self.curvature
+        x = torch.cat([hyp.logmap0(phi, c), F.one_hot(action, N_ACTIONS).to(phi.dtype)], -1)
+        h = self.fwd2(self.fwd1(hyp.expmap0(x, c), c), c)
+        return self.fwd3(hyp.hyp_relu(h, c), c)
+
+    def _errors(self, obs: Tensor, action: Tensor, next_obs: Tensor, index: Tensor | None = None):
+        phi, phi_next = _features_of_both(self.features, obs, next_obs, index)
+        err = hyp.dist(phi_next, self.predict(phi, action), self.curvature)
+        return phi, phi_next, err
+
+    @torch.no_grad()
+    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         index: Tensor | None = None) -> Tensor:
+        """``η·d_P(φ(s'), f̂(φ(s), a))`` per transition; row ``j`` of ``action``/``next_obs``
+        starts from ``obs[index[j]]`` (default: row ``j``)."""
+        return self.eta * self._errors(obs, action, next_obs, index)[2]
+
+    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+        phi, phi_next, err = self._errors(obs, action, next_obs)
+        c = self.curvature
+        logits = self.inverse(torch.cat([hyp.logmap0(phi, c), hyp.logmap0(phi_next, c)], -1))
+        return (1 - self.beta) * F.cross_entropy(logits, action) + self.beta * err.mean()
+
+
+class ICM(nn.Module):
+    """The ICM of Martinez et al. (Pathak et al.'s module on SG-D3QN's graph): feature net (own
+    graph encoder, 32→256→128), inverse 256→256→128→81, forward (128+81)→256→128→128.
+    Loss ``(1−β)·CE + β·½|φ(s') − f̂|²``; intrinsic reward ``η·½|φ(s') − f̂|²``."""
+
+    def __init__(self, beta: float = 0.2, eta: float = 0.1) -> None:
+        super().__init__()
+        self.beta, self.eta = float(beta), float(eta)
+        self.encoder = GraphEncoder()
+        self.feature = mlp([NODE_DIM, 256, 128])
+        self.inverse = mlp([256, 256, 128, N_ACTIONS])
+        self.forward_model = mlp([128 + N_ACTIONS, 256, 128, 128])
+
+    def features(self, obs: Tensor) -> Tensor:
+        return self.feature(self.encoder.embed(obs))
+
+    def _errors(self, obs: Tensor, action: Tensor, next_obs: Tensor, index: Tensor | None = None):
+        phi, phi_next = _features_of_both(self.features, obs, next_obs, index)
+        pred = self.forward_model(torch.cat([phi, F.one_hot(action, N_ACTIONS).to(phi.dtype)], -1))
+        return phi, phi_next, 0.5 * (pred - phi_next).pow(2).sum(-1)
+
+    @torch.no_grad()
+    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         index: Tensor | None = None) -> Tensor:
+        return self.eta * self._errors(obs, action, next_obs, index)[2]
+
+    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+        phi, phi_next, err = self._errors(obs, action, next_obs)
+        logits = self.inverse(torch.cat([phi, phi_next], -1))
+        return (1 - self.beta) * F.cross_entropy(logits, action) + self.beta * err.mean()
+
+
+class RE3(nn.Module):
+    """RE3 (Seo et al. 2021): a fixed, randomly initialised encoder (graph encoder, 32→256→128);
+    the intrinsic reward of a state is ``β·log(1 + d_k / σ)``, ``d_k`` the Euclidean *distance* to
+    its k-th nearest neighbour among the batch's next states and ``σ`` a running standard
+    deviation of those distances. Not trained (``loss`` is ``None``)."""
+
+    def __init__(self, beta: float = 0.2, k: int = 3) -> None:
+        super().__init__()
+        if k < 1:
+            raise ValueError(f"RE3 needs k >= 1, got {k}")
+        self.beta, self.k = float(beta), int(k)
+        self.encoder = GraphEncoder()
+        self.feature = mlp([NODE_DIM, 256, 128])
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.register_buffer("_count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("_mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("_m2", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         index: Tensor | None = None) -> Tensor:
+        y = self.feature(self.encoder.embed(next_obs))
+        b = y.shape[0]
+        if b < 2:
+            return torch.zeros(b, dtype=y.dtype, device=y.device)
+        d = torch.cdist(y, y)
+        k = min(self.k, b - 1)
+        dk = d.kthvalue(k + 1, dim=1).values            # the 1st smallest is the state itself
+        self._update(dk.double())
+        sigma = torch.sqrt(self._m2 / self._count.clamp_min(1)).clamp_min(1e-8).to(y.dtype)
+        return self.beta * torch.log1p(dk / sigma)
+
+    def _update(self, x: Tensor) -> None:
+        """Chan et al.'s parallel update of the running mean and variance."""
+        n_b = float(x.numel())
+        mean_b = x.mean()
+        m2_b = ((x - mean_b) ** 2).sum()
+        n = self._count + n_b
+        delta = mean_b - self._mean
+        self._mean += delta * n_b / n
+        self._m2 += m2_b + delta ** 2 * self._count * n_b / n
+        self._count.copy_(n)
+
+    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> None:
+        return None
+
+
+def make_curiosity(config: ModelConfig) -> nn.Module | None:
+    if config.curiosity == "hyper":
+        return HyperCuriosity(config.curiosity_dim, config.curvature)
+    if config.curiosity == "icm":
+        return ICM()
+    if config.curiosity == "re3":
+        return RE3()
+    return None
+
+
+def count_parameters(module: nn.Module | None, trainable_only: bool = False) -> int:
+    if module is None:
+        return 0
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)

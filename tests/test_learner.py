@@ -1,0 +1,239 @@
+"""The Hyp²Nav learner's parts: sizes, graph structure, look-ahead exactness, training step."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer, TrainConfig
+from crowdnav_mz.agents.networks import (GraphEncoder, HyperCuriosity, ModelConfig, QNetwork,
+                                         StatePredictor, count_parameters)
+from crowdnav_mz.agents.planning import Lookahead, RewardWeights
+from crowdnav_mz.wrappers import RobotEnv
+
+
+def _learner(**model):
+    return D3QNLearner(ModelConfig(**model))
+
+
+# ----------------------------------------------------------------------------- sizes
+@pytest.mark.parametrize("e", [2, 8, 128])
+def test_hyp2nav_parts_have_the_spec_sizes(e):
+    counts = _learner(agent="hyp2nav", embedding_dim=e, curiosity="hyper").parameter_counts()
+    assert counts["encoder"] == 13_634
+    assert counts["head"] == 3_826 + 97 * e
+    assert counts["state_predictor"] == 16_071
+    assert counts["curiosity"] == 21_075 + 342 * e + 2 * e * e
+
+
+def test_whole_model_totals_match_the_paper():
+    assert _learner(agent="hyp2nav", embedding_dim=2).parameter_counts()["total"] == 55_492
+    assert _learner(agent="hyp2nav", embedding_dim=128).parameter_counts()["total"] == 143_566
+    sg = _learner(agent="sgd3qn", embedding_dim=None, curiosity="icm").parameter_counts()
+    assert sg["total"] == 361_326
+    # SG-D3QN-RE3: the paper's "149K" (the random encoder is counted though never trained).
+    assert _learner(agent="sgd3qn", embedding_dim=None, curiosity="re3").parameter_counts()["total"] == 149_021
+
+
+def test_euclidean_mirror_has_the_hyperbolic_heads_size():
+    for e in (2, 8, 128):
+        euc = _learner(agent="sgd3qn", embedding_dim=e, curiosity="none").parameter_counts()
+        assert euc["head"] == 3_826 + 97 * e
+        assert euc["curiosity"] == 0
+
+
+def test_curvature_is_not_a_trained_parameter_but_reaches_every_layer():
+    q = QNetwork(ModelConfig(curvature=0.5))
+    assert q.head.curvature == 0.5
+    x = torch.randn(3, 9 + 5 * 4)
+    a = q(x)
+    q.head.curvature = 2.0
+    assert not torch.allclose(a, q(x))
+
+
+# ----------------------------------------------------------------------- structure
+def test_humans_do_not_attend_to_the_robot():
+    enc = GraphEncoder()
+    obs = torch.randn(4, 9 + 5 * 3)
+    out = enc(obs)
+    changed = obs.clone()
+    changed[:, :9] += torch.randn(4, 9)
+    out2 = enc(changed)
+    assert torch.allclose(out[:, 1:], out2[:, 1:])          # human rows ignore the robot
+    assert not torch.allclose(out[:, 0], out2[:, 0])
+    a = enc.last_attention                                   # the robot's attention row
+    assert a.shape == (4, 4) and torch.allclose(a.sum(-1), torch.ones(4))
+
+
+def test_dueling_mean_is_per_sample():
+    q = QNetwork(ModelConfig())
+    obs = torch.randn(5, 9 + 5 * 5)
+    alone = torch.cat([q(obs[i:i + 1]) for i in range(5)])
+    assert torch.allclose(q(obs), alone, atol=1e-6)
+    dq = q.head.dueling
+    z = torch.randn(5, 2)
+    adv = dq.advantage(z)
+    assert torch.allclose(dq(z) - dq.value(z), adv - adv.mean(-1, keepdim=True), atol=1e-6)
+
+
+def test_networks_accept_any_number_of_humans_including_none():
+    learner = _learner()
+    for n in (0, 1, 5, 20):
+        obs = torch.randn(2, 9 + 5 * n)
+        obs[:, 5] = 4.0
+        assert learner.q(obs).shape == (2, 81)
+        assert learner.predictor(obs).shape == (2, n, 5)
+        assert learner.plan(obs).shape == (2,)
+
+
+def test_bad_config_is_rejected_with_the_name():
+    with pytest.raises(ValueError, match="agent"):
+        ModelConfig(agent="sarl")
+    with pytest.raises(ValueError, match="curiosity"):
+        ModelConfig(curiosity="rnd")
+    with pytest.raises(ValueError, match="embedding_dim"):
+        ModelConfig(embedding_dim=0)
+    with pytest.raises(ValueError, match="curvature"):
+        ModelConfig(curvature=-1.0)
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainConfig(batch_size=0)
+    with pytest.raises(ValueError, match="9 \\+ 5n"):
+        QNetwork(ModelConfig())(torch.zeros(1, 12))
+
+
+# ------------------------------------------------------------------ look-ahead model
+def _transitions(scenario="simple", steps=400, seed=3):
+    env = RobotEnv(scenario, split="train")
+    rng = np.random.default_rng(seed)
+    out = []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        a = int(rng.integers(81))
+        nxt, r, term, trunc, info = env.step(a)
+        out.append((obs, a, r, term, nxt, info["event"]))
+        obs = nxt
+        if term or trunc:
+            obs, _ = env.reset()
+    return out
+
+
+def test_next_observation_and_reward_reproduce_the_environment():
+    trans = _transitions()
+    obs = torch.tensor(np.array([t[0] for t in trans]))
+    act = torch.tensor([t[1] for t in trans])
+    nxt = torch.tensor(np.array([t[4] for t in trans]))
+    la = Lookahead(0.25, RewardWeights())
+    humans = la.previous_frame_humans(obs, act, nxt)
+    rebuilt = la.next_observation(obs, act, humans)
+    torch.testing.assert_close(rebuilt, nxt, atol=2e-5, rtol=0)
+    reward, done = la.estimate_reward(obs, act, humans)
+    env_reward = torch.tensor([t[2] for t in trans], dtype=torch.float32)
+    torch.testing.assert_close(reward, env_reward, atol=1e-4, rtol=0)
+    events = [t[5] for t in trans]
+    assert done.tolist() == [e in ("collision", "success") for e in events]
+    assert "collision" in events                       # the check covered terminal steps
+
+
+def test_success_is_estimated_like_the_environment(scenario_file):
+    env = RobotEnv("simple", split="train")
+    obs, _ = env.reset(seed=0)
+    # Park the robot 0.4 m below its goal, facing it, humans far away.
+    far = np.array([[10.0 + 2 * i, 10.0] for i in range(5)])
+    obs = env.env.set_state(robot_position=(0.0, 3.6), robot_heading=math.pi / 2,
+                            human_positions=far, human_goals=far)["robot_0"]
+    action = 1 + 5 * 8 + 2                                # no turn (rotation 0), 0.6 m/s
+    nxt, r, term, _, info = env.step(action)
+    assert info["event"] == "success"
+    la = Lookahead()
+    o, a, n = torch.tensor(obs[None]), torch.tensor([action]), torch.tensor(nxt[None])
+    reward, done = la.estimate_reward(o, a, la.previous_frame_humans(o, a, n))
+    assert bool(done[0]) and reward.item() == pytest.approx(r, abs=1e-5)
+
+
+# ---------------------------------------------------------------------- learning step
+def test_update_is_finite_and_fills_every_loss():
+    env = RobotEnv("simple", split="train")
+    buf = ReplayBuffer(500, env.observation_space.shape[0])
+    for o, a, r, term, n, _ in _transitions(steps=200):
+        buf.add(o, a, r, term, n)
+    for curiosity in ("hyper", "icm", "re3", "none"):
+        torch.manual_seed(0)
+        learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity=curiosity),
+                              TrainConfig(batch_size=32))
+        before = [p.clone() for p in learner.q.parameters()]
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            losses = learner.update(buf.sample(rng, 32))
+        assert all(math.isfinite(v) for v in losses.values()), (curiosity, losses)
+        assert losses["td_simulated"] > 0 and losses["predictor"] > 0
+        if curiosity == "none":
+            assert losses["intrinsic_reward"] == 0
+        else:
+            assert losses["intrinsic_reward"] > 0
+        assert any(not torch.equal(a, b) for a, b in zip(before, learner.q.parameters()))
+
+
+def test_hypercuriosity_reward_is_the_poincare_distance():
+    torch.manual_seed(0)
+    hc = HyperCuriosity(2)
+    obs = torch.randn(6, 9 + 5 * 2)
+    nxt = torch.randn(6, 9 + 5 * 2)
+    act = torch.randint(0, 81, (6,))
+    r = hc.intrinsic_reward(obs, act, nxt)
+    phi, phi_next = hc.features(obs), hc.features(nxt)
+    pred = hc.predict(phi, act)
+    from crowdnav_mz.agents import hyperbolic as hyp
+    torch.testing.assert_close(r, 0.1 * hyp.dist(phi_next, pred, 1.0))
+    assert (r >= 0).all()
+    # index maps rows of (action, next_obs) to their start state
+    idx = torch.tensor([0, 0, 3])
+    r2 = hc.intrinsic_reward(obs, act[:3], nxt[:3], idx)
+    torch.testing.assert_close(r2, 0.1 * hyp.dist(phi_next[:3], hc.predict(phi[idx], act[:3]), 1.0))
+
+
+def test_state_predictor_starts_from_constant_velocity():
+    sp = StatePredictor(0.25)
+    obs = torch.zeros(1, 9 + 5)
+    obs[0, 9:] = torch.tensor([1.0, 2.0, 0.5, -0.5, 0.6])
+    with torch.no_grad():
+        for p in sp.motion[-1].parameters():
+            p.zero_()
+    torch.testing.assert_close(sp(obs)[0, 0], torch.tensor([1.125, 1.875, 0.5, -0.5, 0.6]))
+    assert count_parameters(sp) == 16_071
+
+
+def test_fused_attention_matches_torch_and_passes_gradcheck():
+    from crowdnav_mz.agents._attention_kernels import pair_attention
+    g = torch.Generator().manual_seed(1)
+    n = 4
+    allowed = np.ones((n, n), dtype=bool)
+    allowed[1:, 0] = False
+    args = [torch.randn(3, n, 6, dtype=torch.float64, generator=g, requires_grad=True),
+            torch.randn(3, n, 6, dtype=torch.float64, generator=g, requires_grad=True),
+            torch.randn(6, dtype=torch.float64, generator=g, requires_grad=True),
+            torch.randn(1, dtype=torch.float64, generator=g, requires_grad=True)]
+    left, right, w2, b2 = args
+    e = torch.nn.functional.leaky_relu(torch.relu(left.unsqueeze(2) + right.unsqueeze(1)) @ w2 + b2, 0.04)
+    ref = torch.softmax(e.masked_fill(~torch.from_numpy(allowed), float("-inf")), -1)
+    out = pair_attention(*args, 0.04, allowed)
+    torch.testing.assert_close(out, ref)
+    with torch.no_grad():                                # the autograd-free path
+        torch.testing.assert_close(pair_attention(*args, 0.04, allowed), ref)
+    # float32 at training size, and M = 1 query row
+    x, y, w, b = torch.randn(50, 11, 64), torch.randn(50, 11, 64), torch.randn(64), torch.randn(1)
+    al = np.ones((11, 11), dtype=bool)
+    al[1:, 0] = False
+    e = torch.nn.functional.leaky_relu(torch.relu(x.unsqueeze(2) + y.unsqueeze(1)) @ w + b, 0.04)
+    full = torch.softmax(e.masked_fill(~torch.from_numpy(al), float("-inf")), -1)
+    torch.testing.assert_close(pair_attention(x, y, w, b, 0.04, al), full, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(pair_attention(x[:, :1], y, w, b, 0.04, al[:1]), full[:, :1],
+                               atol=1e-5, rtol=1e-4)
+    assert (out[:, 1:, 0] == 0).all()
+    assert torch.autograd.gradcheck(lambda *a: pair_attention(*a, 0.04, allowed), tuple(args))
+
+
+def test_robot_only_embedding_equals_the_full_graph_row():
+    enc = GraphEncoder()
+    obs = torch.randn(7, 9 + 5 * 6)
+    torch.testing.assert_close(enc.embed(obs), enc(obs)[:, 0])

@@ -1,0 +1,108 @@
+"""The trainer end to end: checkpoints that evaluate, resume equivalence, determinism, learning."""
+
+import csv
+import json
+
+import pytest
+import torch
+
+from crowdnav_mz.agents.checkpoint import load_checkpoint
+from crowdnav_mz.train import Options, main, train
+
+NO_HUMANS = """
+name = "open_floor"
+description = "No humans: the robot only has to reach its goal."
+time_step_s = 0.25
+time_limit_s = 20.0
+humans = []
+"""
+
+FEW_HUMANS = """
+name = "two_circle"
+time_step_s = 0.25
+time_limit_s = 10.0
+[[humans]]
+count = 2
+spawn = "circle"
+"""
+
+
+def _tiny(tmp_path, scenario, name, **kw):
+    base = dict(scenario=str(scenario), out=str(tmp_path / name), episodes=6, validate_every=3,
+                val_episodes=2, checkpoint_every=2, batches_per_episode=2, batch_size=16,
+                buffer_size=2000, target_update_episodes=2, progress=False, threads=1)
+    base.update(kw)
+    return Options(**base)
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_short_run_writes_checkpoints_that_evaluate(tmp_path, scenario_file, capsys):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    summary = train(_tiny(tmp_path, sc, "run"))
+    out = tmp_path / "run"
+    for f in ("best.pt", "last.pt", "resume.pt", "train.csv", "validation.csv", "config.json"):
+        assert (out / f).is_file(), f
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    rows = _rows(out / "train.csv")
+    assert [int(r["episode"]) for r in rows] == list(range(1, 7))
+    assert len(_rows(out / "validation.csv")) == 2
+    ck = load_checkpoint(out / "last.pt")
+    assert ck.episode == 6 and ck.learner.parameter_counts()["total"] == 55_492
+    assert summary["parameters"]["total"] == 55_492
+    assert json.loads((out / "config.json").read_text())["model"]["embedding_dim"] == 2
+    # The checkpoint evaluates from the command line, against another crowd model and size.
+    from crowdnav_mz.evaluate import main as evaluate_main
+    capsys.readouterr()
+    assert evaluate_main(["--checkpoint", str(out / "best.pt"), "--scenario", "simple",
+                          "--humans", "linear", "--episodes", "3", "--no-progress"]) == 0
+    assert "success" in capsys.readouterr().out
+
+
+def test_resume_continues_exactly(tmp_path, scenario_file):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "straight"))
+    train(_tiny(tmp_path, sc, "split", episodes=4))          # "killed" after its checkpoint at 4
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(_tiny(tmp_path, sc, "split"))
+    train(_tiny(tmp_path, sc, "split", resume=True))
+    a = load_checkpoint(tmp_path / "straight" / "last.pt").learner
+    b = load_checkpoint(tmp_path / "split" / "last.pt").learner
+    for (na, pa), (nb, pb) in zip(a.q.state_dict().items(), b.q.state_dict().items()):
+        assert na == nb and torch.equal(pa, pb), na
+    ra, rb = _rows(tmp_path / "straight" / "train.csv"), _rows(tmp_path / "split" / "train.csv")
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    assert strip(ra) == strip(rb)
+
+
+def test_resume_refuses_changed_options(tmp_path, scenario_file):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "run", episodes=2))
+    with pytest.raises(ValueError, match="lr"):
+        train(_tiny(tmp_path, sc, "run", resume=True, lr=5e-4))
+
+
+def test_cli_rejects_bad_options(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--episodes", "0", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert "--episodes must be a positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--agent", "hyp2nav", "--embedding-dim", "0", "--out", str(tmp_path / "y"),
+              "--no-progress"])
+    assert "embedding_dim" in capsys.readouterr().err
+
+
+def test_learning_on_an_empty_floor_raises_the_success_rate(tmp_path, scenario_file):
+    """With no humans the robot must learn to drive to its goal; a random policy almost never
+    does within 20 s. Kept short for CI (about a minute on two cores)."""
+    sc = scenario_file(NO_HUMANS, "open_floor")
+    o = _tiny(tmp_path, sc, "learn", episodes=60, validate_every=60, val_episodes=20,
+              checkpoint_every=60, batches_per_episode=20, batch_size=64, curiosity="none",
+              target_update_episodes=10, threads=2)
+    summary = train(o)
+    rows = _rows(tmp_path / "learn" / "train.csv")
+    first = sum(r["event"] == "success" for r in rows[:20]) / 20
+    assert summary["validation"]["success_rate"] >= 0.9 > first + 0.3, (first, summary["validation"])
