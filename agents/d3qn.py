@@ -195,24 +195,33 @@ class D3QNLearner:
 
         q_all = self.q(obs)
         k = tc.simulated_width
+        cur = self.curiosity
+        learned = self.curiosity_opt is not None
+        cur_loss = torch.zeros(())
         with torch.no_grad():
             rows = torch.arange(b)
-            obs_index = rows
-            all_next, all_action = next_obs, action
-            all_reward, all_done = reward, done
+            all_next, all_reward, all_done = next_obs, reward, done
             if k:
                 sim_action = q_all.detach().topk(k, dim=-1).indices.reshape(-1)   # (B·k,)
                 sim_index = rows.repeat_interleave(k)
                 sim_obs = obs[sim_index]
                 sim_next = la.next_observation(sim_obs, sim_action, humans_next[sim_index])
                 sim_reward, sim_done = la.estimate_reward(sim_obs, sim_action, humans_next[sim_index])
-                obs_index = torch.cat([rows, sim_index])
                 all_next = torch.cat([next_obs, sim_next])
-                all_action = torch.cat([action, sim_action])
                 all_reward = torch.cat([reward, sim_reward])
                 all_done = torch.cat([done, sim_done.float()])
-            intrinsic = (self.curiosity.intrinsic_reward(obs, all_action, all_next, obs_index)
-                         if self.curiosity is not None else torch.zeros_like(all_reward))
+        # Intrinsic rewards, fresh for this batch (real and simulated transitions).
+        if learned:
+            cur_loss, r_real, r_sim = cur.loss_and_rewards(
+                obs, action, next_obs, *((sim_index, sim_action, sim_next) if k else (None,) * 3))
+            intrinsic = torch.cat([r_real, r_sim]) if k else r_real
+        elif cur is not None:
+            index = torch.cat([rows, sim_index]) if k else None
+            acts = torch.cat([action, sim_action]) if k else action
+            intrinsic = cur.intrinsic_reward(obs, acts, all_next, index)
+        else:
+            intrinsic = torch.zeros_like(all_reward)
+        with torch.no_grad():
             best_next = self.q(all_next).argmax(-1)
             q_next = _q_select(self.q_target(all_next), best_next)
             target = all_reward + intrinsic + self.gamma_bar * (1.0 - all_done) * q_next
@@ -224,22 +233,21 @@ class D3QNLearner:
             q_sim = q_all.gather(1, sim_action.reshape(b, k)).reshape(-1)
             sim_loss = F.mse_loss(q_sim, target[b:])
             loss = real_loss + sim_loss
-        self.q_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.q_opt.step()
-
         pred_loss = torch.zeros(())
         if humans_next.shape[1]:
             pred_loss = F.mse_loss(self.predictor(obs), humans_next)
-            self.predictor_opt.zero_grad(set_to_none=True)
-            pred_loss.backward()
-            self.predictor_opt.step()
-
-        cur_loss = torch.zeros(())
-        if self.curiosity_opt is not None:
-            cur_loss = self.curiosity.loss(obs, action, next_obs)
+        # The three losses have disjoint parameters: one backward pass serves all three.
+        self.q_opt.zero_grad(set_to_none=True)
+        self.predictor_opt.zero_grad(set_to_none=True)
+        total = loss + pred_loss
+        if learned:
             self.curiosity_opt.zero_grad(set_to_none=True)
-            cur_loss.backward()
+            total = total + cur_loss
+        total.backward()
+        self.q_opt.step()
+        if humans_next.shape[1]:
+            self.predictor_opt.step()
+        if learned:
             self.curiosity_opt.step()
         self.updates += 1
         return {"td": real_loss.item(), "td_simulated": sim_loss.item(),

@@ -40,13 +40,16 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from crowdnav_mz.agents import hyperbolic as hyp
-from crowdnav_mz.agents._attention_kernels import pair_attention
+from crowdnav_mz.agents._attention_kernels import pair_attention, pair_scores
 
 ROBOT_DIM = 9
 HUMAN_DIM = 5
 N_ACTIONS = 81
 NODE_DIM = 32
 ATTENTION_SLOPE = 0.04
+FUSED_ATTENTION = True
+"""Use the fused numba kernels for attention (set False for the plain-torch path, which
+materialises the pair tensor: the reference implementation the benchmarks compare against)."""
 
 
 def split_obs(obs: Tensor) -> tuple[Tensor, Tensor]:
@@ -86,8 +89,14 @@ class PairAttention(nn.Module):
         q = x if rows is None else x[:, :rows]
         left = F.linear(q, w[:, : self.dim], self.score_hidden.bias)     # (B, M, 2D)
         right = F.linear(x, w[:, self.dim:])                             # (B, N, 2D)
-        a = pair_attention(left, right, self.score_out.weight[0], self.score_out.bias,
-                           ATTENTION_SLOPE, allowed[: q.shape[1]])
+        if FUSED_ATTENTION:
+            a = pair_attention(left, right, self.score_out.weight[0], self.score_out.bias,
+                               ATTENTION_SLOPE, allowed[: q.shape[1]])
+        else:
+            e = F.leaky_relu(pair_scores(left, right, self.score_out.weight[0], self.score_out.bias),
+                             ATTENTION_SLOPE)
+            mask = torch.from_numpy(~allowed[: q.shape[1]])
+            a = torch.softmax(e.masked_fill(mask, float("-inf")), -1)
         return torch.matmul(a, x), a
 
 
@@ -280,25 +289,59 @@ class StatePredictor(nn.Module):
 
 
 # ---------------------------------------------------------------------------------- curiosity
-def _features_of_both(features, obs: Tensor, next_obs: Tensor, index: Tensor | None):
-    """``φ(obs)`` (gathered by ``index``) and ``φ(next_obs)`` from one batched call (when the two
-    have the same number of humans), which halves the per-call overhead."""
-    if obs.shape[1] == next_obs.shape[1]:
-        both = features(torch.cat([obs, next_obs]))
-        phi, phi_next = both[: obs.shape[0]], both[obs.shape[0]:]
-    else:
-        phi, phi_next = features(obs), features(next_obs)
-    return (phi if index is None else phi[index]), phi_next
+class _LearnedCuriosity(nn.Module):
+    """Pathak et al.'s scheme shared by HyperCuriosity and ICM: a feature net ``φ``, a forward
+    model ``f̂(φ(s), a)``, an inverse model ``g(φ(s), φ(s')) → logits(a)``, a prediction error
+    ``err(φ(s'), f̂)``. Loss ``(1−β)·CE(g, a) + β·mean err``; intrinsic reward ``η·err``.
+    Subclasses define ``features``, ``predict``, ``error`` and ``inverse_logits``."""
+
+    beta: float
+    eta: float
+
+    def _both(self, obs: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor]:
+        """``φ(obs), φ(next_obs)`` from one batched call when they have the same layout."""
+        if obs.shape[1] == next_obs.shape[1]:
+            both = self.features(torch.cat([obs, next_obs]))
+            return both[: obs.shape[0]], both[obs.shape[0]:]
+        return self.features(obs), self.features(next_obs)
+
+    @torch.no_grad()
+    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         index: Tensor | None = None) -> Tensor:
+        """``η·err`` per transition; row ``j`` of ``action``/``next_obs`` starts from
+        ``obs[index[j]]`` (default: row ``j``)."""
+        phi, phi_next = self._both(obs, next_obs)
+        if index is not None:
+            phi = phi[index]
+        return self.eta * self.error(phi_next, self.predict(phi, action))
+
+    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+        return self.loss_and_rewards(obs, action, next_obs)[0]
+
+    def loss_and_rewards(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         extra_index: Tensor | None = None, extra_action: Tensor | None = None,
+                         extra_next: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor | None]:
+        """The training loss on the real transitions, their intrinsic rewards (from the same
+        forward pass, before the update) and, for extra transitions that start from
+        ``obs[extra_index]`` (the simulated ones), theirs."""
+        phi, phi_next = self._both(obs, next_obs)
+        err = self.error(phi_next, self.predict(phi, action))
+        ce = F.cross_entropy(self.inverse_logits(phi, phi_next), action)
+        loss = (1 - self.beta) * ce + self.beta * err.mean()
+        extra = None
+        if extra_next is not None:
+            with torch.no_grad():
+                start = phi.detach()[extra_index]
+                extra = self.eta * self.error(self.features(extra_next), self.predict(start, extra_action))
+        return loss, self.eta * err.detach(), extra
 
 
-class HyperCuriosity(nn.Module):
+class HyperCuriosity(_LearnedCuriosity):
     """Hyperbolic curiosity (SPEC section 4): feature net φ (own graph encoder, exp0, hyperbolic
     linear 32→2E, hyperbolic ReLU, hyperbolic linear 2E→E), forward model
-    ``[log0 φ(s), onehot(a)] → exp0 → (E+81)→64→32 (hyperbolic linear), ReLU, 32→E``, inverse model
-    ``[φ(s), φ(s')]`` → 2E→32→E, ReLU, E→81 logits (on the log-mapped features).
-
-    Loss ``(1−β)·CE + β·mean d_P(φ(s'), f̂)``; intrinsic reward ``η·d_P(φ(s'), f̂)``.
-    21,075 + 342·E + 2·E² parameters."""
+    ``[log0 φ(s), onehot(a)] → exp0 → (E+81)→64→32 (hyperbolic linear), hyperbolic ReLU, 32→E``,
+    inverse model on ``[log0 φ(s), log0 φ(s')]``: 2E→32→E, ReLU, E→81 logits. The error is the
+    Poincaré distance ``d_P(φ(s'), f̂)``; β = 0.2, η = 0.1. 21,075 + 342·E + 2·E² parameters."""
 
     def __init__(self, embedding_dim: int = 2, curvature: float = 1.0, beta: float = 0.2,
                  eta: float = 0.1) -> None:
@@ -324,29 +367,18 @@ class HyperCuriosity(nn.Module):
         h = self.fwd2(self.fwd1(hyp.expmap0(x, c), c), c)
         return self.fwd3(hyp.hyp_relu(h, c), c)
 
-    def _errors(self, obs: Tensor, action: Tensor, next_obs: Tensor, index: Tensor | None = None):
-        phi, phi_next = _features_of_both(self.features, obs, next_obs, index)
-        err = hyp.dist(phi_next, self.predict(phi, action), self.curvature)
-        return phi, phi_next, err
+    def error(self, phi_next: Tensor, predicted: Tensor) -> Tensor:
+        return hyp.dist(phi_next, predicted, self.curvature)
 
-    @torch.no_grad()
-    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
-                         index: Tensor | None = None) -> Tensor:
-        """``η·d_P(φ(s'), f̂(φ(s), a))`` per transition; row ``j`` of ``action``/``next_obs``
-        starts from ``obs[index[j]]`` (default: row ``j``)."""
-        return self.eta * self._errors(obs, action, next_obs, index)[2]
-
-    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
-        phi, phi_next, err = self._errors(obs, action, next_obs)
+    def inverse_logits(self, phi: Tensor, phi_next: Tensor) -> Tensor:
         c = self.curvature
-        logits = self.inverse(torch.cat([hyp.logmap0(phi, c), hyp.logmap0(phi_next, c)], -1))
-        return (1 - self.beta) * F.cross_entropy(logits, action) + self.beta * err.mean()
+        return self.inverse(torch.cat([hyp.logmap0(phi, c), hyp.logmap0(phi_next, c)], -1))
 
 
-class ICM(nn.Module):
+class ICM(_LearnedCuriosity):
     """The ICM of Martinez et al. (Pathak et al.'s module on SG-D3QN's graph): feature net (own
-    graph encoder, 32→256→128), inverse 256→256→128→81, forward (128+81)→256→128→128.
-    Loss ``(1−β)·CE + β·½|φ(s') − f̂|²``; intrinsic reward ``η·½|φ(s') − f̂|²``."""
+    graph encoder, 32→256→128), inverse 256→256→128→81, forward (128+81)→256→128→128. The error
+    is ``½|φ(s') − f̂|²``; β = 0.2, η = 0.1."""
 
     def __init__(self, beta: float = 0.2, eta: float = 0.1) -> None:
         super().__init__()
@@ -359,20 +391,14 @@ class ICM(nn.Module):
     def features(self, obs: Tensor) -> Tensor:
         return self.feature(self.encoder.embed(obs))
 
-    def _errors(self, obs: Tensor, action: Tensor, next_obs: Tensor, index: Tensor | None = None):
-        phi, phi_next = _features_of_both(self.features, obs, next_obs, index)
-        pred = self.forward_model(torch.cat([phi, F.one_hot(action, N_ACTIONS).to(phi.dtype)], -1))
-        return phi, phi_next, 0.5 * (pred - phi_next).pow(2).sum(-1)
+    def predict(self, phi: Tensor, action: Tensor) -> Tensor:
+        return self.forward_model(torch.cat([phi, F.one_hot(action, N_ACTIONS).to(phi.dtype)], -1))
 
-    @torch.no_grad()
-    def intrinsic_reward(self, obs: Tensor, action: Tensor, next_obs: Tensor,
-                         index: Tensor | None = None) -> Tensor:
-        return self.eta * self._errors(obs, action, next_obs, index)[2]
+    def error(self, phi_next: Tensor, predicted: Tensor) -> Tensor:
+        return 0.5 * (predicted - phi_next).pow(2).sum(-1)
 
-    def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
-        phi, phi_next, err = self._errors(obs, action, next_obs)
-        logits = self.inverse(torch.cat([phi, phi_next], -1))
-        return (1 - self.beta) * F.cross_entropy(logits, action) + self.beta * err.mean()
+    def inverse_logits(self, phi: Tensor, phi_next: Tensor) -> Tensor:
+        return self.inverse(torch.cat([phi, phi_next], -1))
 
 
 class RE3(nn.Module):

@@ -1,0 +1,123 @@
+"""Decision latency of the planning robot: one observation in, one action out (batch of one).
+
+Rerun: ``python benchmarks/decision_latency.py [--checkpoint runs/x/best.pt] [--repeats 2000]``
+
+Prints a JSON list, one record per (model, number of humans): the median and 90th-percentile
+wall time of ``D3QNRobot.act(obs)`` — the state predictor, the look-ahead of all 81 actions, the
+reward estimator and one Q-network call on the current and look-ahead states, i.e. depth-1,
+width-10 planning — on real observations of the scenario, torch limited to ``--threads``.
+
+Side by side in the same run, ``"implementation": "reference-style"`` times the same model the
+way the reference code computes it: attention scores from the materialised pair tensor in plain
+torch, and two Q-network calls per decision (current state, then the 10 look-ahead states).
+``ratio`` is reference-style over ours. For scale (from the issue, this kind of machine): the
+public Hyp2Nav code needs 12.4 ms per decision at 10 humans (10.1 at 5, 16.4 at 20); the paper
+reports 30.6 ms (Hyp²Nav) and 13.4 ms (SafeCrowdNav) on its hardware.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from crowdnav_mz.agents import networks
+from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot
+from crowdnav_mz.agents.networks import ModelConfig
+from crowdnav_mz.wrappers import RobotEnv
+
+CROWDS = [(5, "simple"), (10, "complex"), (20, "generalization")]
+MODELS = {"hyp2nav-E2": ModelConfig("hyp2nav", 2, "hyper"),
+          "hyp2nav-E128": ModelConfig("hyp2nav", 128, "hyper"),
+          "sgd3qn-icm": ModelConfig("sgd3qn", None, "icm")}
+
+
+def observations(scenario: str, count: int, seed: int = 0) -> list[np.ndarray]:
+    """Observations from ORCA-crowd episodes with a robot driving straight at its goal."""
+    env = RobotEnv(scenario, split="test")
+    out: list[np.ndarray] = []
+    obs, _ = env.reset(seed=seed)
+    while len(out) < count:
+        out.append(obs)
+        obs, _, term, trunc, _ = env.step(1 + 5 * 8 + 4)
+        if term or trunc:
+            obs, _ = env.reset()
+    return out
+
+
+@torch.inference_mode()
+def reference_style_plan(learner: D3QNLearner, obs: torch.Tensor) -> torch.Tensor:
+    """Two Q calls per decision, as the reference planner does (same result as ``plan``)."""
+    q = learner.q(obs)
+    top = q.topk(learner.train_config.planning_width, dim=-1).indices[0]
+    hn = learner.predictor(obs).expand(len(top), -1, -1)
+    xs = obs.expand(len(top), -1)
+    nxt = learner.lookahead.next_observation(xs, top, hn)
+    r, done = learner.lookahead.estimate_reward(xs, top, hn)
+    score = (r + learner.gamma_bar * (~done) * learner.q(nxt).max(-1).values + q[0, top]) / 2
+    return top[score.argmax()]
+
+
+def timeit(fn, inputs, repeats: int) -> list[float]:
+    for x in inputs[:20]:
+        fn(x)
+    times = []
+    for k in range(repeats):
+        x = inputs[k % len(inputs)]
+        t = time.perf_counter()
+        fn(x)
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--checkpoint", default=None, help="time this trained robot (default: fresh models)")
+    p.add_argument("--repeats", type=int, default=2000)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default=None)
+    a = p.parse_args()
+    torch.set_num_threads(a.threads)
+    if a.checkpoint:
+        robot = D3QNRobot.from_checkpoint(a.checkpoint)
+        models = {robot.name: robot.learner}
+    else:
+        torch.manual_seed(0)
+        models = {k: D3QNLearner(c) for k, c in MODELS.items()}
+    records = []
+    for n, scenario in CROWDS:
+        obs = observations(scenario, 200)
+        tensors = [torch.as_tensor(o[None]) for o in obs]
+        for name, learner in models.items():
+            robot = D3QNRobot(learner, name)
+            ours = timeit(robot.act, obs, a.repeats)
+            networks.FUSED_ATTENTION = False
+            try:
+                ref = timeit(lambda x: reference_style_plan(learner, x), tensors, a.repeats // 4)
+            finally:
+                networks.FUSED_ATTENTION = True
+            # Both planners choose the same action.
+            agree = sum(int(robot.act(o)) == int(reference_style_plan(learner, t))
+                        for o, t in zip(obs[:50], tensors[:50]))
+            rec = {"benchmark": "decision_latency", "model": name, "humans": n,
+                   "parameters": learner.parameter_counts()["total"],
+                   "median_ms": 1e3 * statistics.median(ours),
+                   "p90_ms": 1e3 * float(np.percentile(ours, 90)),
+                   "reference_style_median_ms": 1e3 * statistics.median(ref),
+                   "ratio": statistics.median(ref) / statistics.median(ours),
+                   "same_action_of_50": agree, "threads": a.threads,
+                   "machine": platform.processor() or platform.machine()}
+            records.append(rec)
+            print(json.dumps(rec), flush=True)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(records, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
