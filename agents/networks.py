@@ -357,9 +357,12 @@ class HyperCuriosity(_LearnedCuriosity):
         self.inverse = mlp([2 * e, 32, e, N_ACTIONS])
 
     def features(self, obs: Tensor) -> Tensor:
+        return self.ball_features(self.encoder.embed(obs))
+
+    def ball_features(self, s: Tensor) -> Tensor:
+        """The feature net after the graph encoder: state embeddings ``(B, 32)`` → ball ``(B, E)``."""
         c = self.curvature
-        z = self.f1(hyp.expmap0(self.encoder.embed(obs), c), c)
-        return self.f2(hyp.hyp_relu(z, c), c)
+        return self.f2(hyp.hyp_relu(self.f1(hyp.expmap0(s, c), c), c), c)
 
     def predict(self, phi: Tensor, action: Tensor) -> Tensor:
         c = self.curvature

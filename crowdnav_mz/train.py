@@ -17,7 +17,8 @@ Output directory ``--out``:
   ``python -m crowdnav_mz.evaluate --checkpoint PATH``.
 * ``resume.pt`` — everything ``--resume`` needs to continue exactly where the last checkpoint left
   off (replay buffer, optimisers, target network, random generators, counters).
-* ``train.csv`` (one row per episode), ``validation.csv`` and TensorBoard event files in ``tb/``
+* ``train.csv`` (one row per episode: outcome, return, losses, intrinsic reward, and the seconds
+  spent acting — environment and planning — and learning), ``validation.csv`` and TensorBoard event files in ``tb/``
   (``charts/``, ``losses/``, ``val/`` namespaces).
 
 All files are written atomically. The same ``--seed`` (and ``--threads``) gives the same run, and
@@ -40,7 +41,7 @@ import numpy as np
 
 TRAIN_FIELDS = ["episode", "seed", "event", "steps", "time_s", "return", "epsilon", "success_rate_100",
                 "intrinsic_reward", "td", "td_simulated", "predictor", "curiosity", "buffer",
-                "updates", "wall_s"]
+                "updates", "act_s", "learn_s", "wall_s"]
 VAL_FIELDS = ["episode", "success_rate", "collision_rate", "timeout_rate", "navigation_time_s",
               "average_return", "best", "wall_s"]
 
@@ -177,6 +178,7 @@ def train(o: Options) -> dict[str, Any]:
         for episode in range(start, o.episodes):
             seed = _episode_seed(o.seed, episode)
             eps = tc.epsilon(episode, mc.curiosity)
+            t_act = time.perf_counter()
             obs, _ = env.reset(seed=seed)
             ret, steps, disc = 0.0, 0, 1.0
             while True:
@@ -192,6 +194,7 @@ def train(o: Options) -> dict[str, Any]:
                 obs = next_obs
                 if terminated or truncated:
                     break
+            t_learn = time.perf_counter()
             recent.append(info["event"] == "success")
             losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
                       "curiosity": math.nan, "intrinsic_reward": math.nan}
@@ -201,6 +204,7 @@ def train(o: Options) -> dict[str, Any]:
                     for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
                         acc[k] += v
                 losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
+            t_end = time.perf_counter()
             done_eps = episode + 1
             if done_eps % tc.target_update_episodes == 0:
                 learner.update_target()
@@ -208,7 +212,8 @@ def train(o: Options) -> dict[str, Any]:
             row = {"episode": done_eps, "seed": seed, "event": info["event"], "steps": steps,
                    "time_s": info["time_s"], "return": ret, "epsilon": eps,
                    "success_rate_100": sum(recent) / len(recent), "buffer": buffer.size,
-                   "updates": learner.updates, "wall_s": wall, **losses}
+                   "updates": learner.updates, "act_s": t_learn - t_act,
+                   "learn_s": t_end - t_learn, "wall_s": wall, **losses}
             train_log.log(row)
             tb.add_scalars({"charts/return": ret, "charts/success_rate_100": row["success_rate_100"],
                             "charts/epsilon": eps, "charts/episode_time_s": info["time_s"],
@@ -245,7 +250,6 @@ def train(o: Options) -> dict[str, Any]:
                                    "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                                    "best_return": best_return, "recent": list(recent),
                                    "wall_s": time.perf_counter() - t0}, resume_path)
-                train_log.flush() if hasattr(train_log, "flush") else None
                 tb.flush()
     finally:
         if bar is not None:

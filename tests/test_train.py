@@ -74,7 +74,8 @@ def test_resume_continues_exactly(tmp_path, scenario_file):
     for (na, pa), (nb, pb) in zip(a.q.state_dict().items(), b.q.state_dict().items()):
         assert na == nb and torch.equal(pa, pb), na
     ra, rb = _rows(tmp_path / "straight" / "train.csv"), _rows(tmp_path / "split" / "train.csv")
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    timing = {"wall_s", "act_s", "learn_s"}
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in timing} for r in rows]  # noqa: E731
     assert strip(ra) == strip(rb)
 
 

@@ -1,0 +1,138 @@
+"""Training throughput of the D3QN trainer, and the learning-speed curve of a run.
+
+Rerun:
+  ``python benchmarks/train_throughput.py [--scenario complex] [--episodes 40]`` — a fresh, timed
+  training run with the reference recipe (50 batches of 100 after every episode, simulated
+  transitions, HyperCuriosity) and reports episodes and gradient steps per minute once the
+  replay holds a batch, the seconds per episode spent acting (environment + planning) and
+  learning, and the hours the full 10,000-episode recipe would take at that rate. Side by side,
+  ``reference_style_update_ms`` times the same gradient step with the attention computed the
+  way the reference code does (plain torch, materialised pair tensor); ``ratio`` is that over
+  ours.
+  ``python benchmarks/train_throughput.py --run runs/DIR`` — summarise a finished (or running)
+  run: validation success rate and average return against wall-clock minutes, and the minutes
+  until the validation success rate first reached 95 %.
+
+Prints JSON. Episodes per minute depend on how long the episodes are (a policy that collides
+early has short episodes), so compare runs at the same stage of training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def summarise_run(run: Path) -> dict:
+    cfg = json.loads((run / "config.json").read_text())
+    train = _rows(run / "train.csv")
+    val = _rows(run / "validation.csv") if (run / "validation.csv").exists() else []
+    curve = [{"episode": int(r["episode"]), "minutes": float(r["wall_s"]) / 60,
+              "success_rate": float(r["success_rate"]), "average_return": float(r["average_return"])}
+             for r in val]
+    reach = next((c for c in curve if c["success_rate"] >= 0.95), None)
+    learned = [r for r in train if r["td"] not in ("", "nan")]
+    timed = bool(learned) and "act_s" in learned[0]      # runs from before the timing columns lack them
+    return {"benchmark": "learning_curve", "run": str(run), "label": cfg.get("label"),
+            "scenario": cfg["options"]["scenario"], "episodes": len(train),
+            "wall_minutes": float(train[-1]["wall_s"]) / 60 if train else 0.0,
+            "mean_act_s_per_episode": statistics.fmean(float(r["act_s"]) for r in learned) if timed else None,
+            "mean_learn_s_per_episode": statistics.fmean(float(r["learn_s"]) for r in learned) if timed else None,
+            "validation": curve,
+            "minutes_to_95pct_validation_success": reach["minutes"] if reach else None,
+            "episode_at_95pct": reach["episode"] if reach else None}
+
+
+def time_updates(scenario: str, n: int = 20) -> tuple[float, float]:
+    """Median ms of one gradient step, fused attention vs the reference-style torch attention."""
+    import numpy as np
+    import torch
+
+    from crowdnav_mz.agents import networks
+    from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer
+    from crowdnav_mz.wrappers import RobotEnv
+
+    env = RobotEnv(scenario, split="train")
+    buf = ReplayBuffer(5000, env.observation_space.shape[0])
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    while buf.size < 2000:
+        a = int(rng.integers(81))
+        nxt, r, term, trunc, _ = env.step(a)
+        buf.add(obs, a, r, term, nxt)
+        obs = nxt if not (term or trunc) else env.reset()[0]
+    torch.manual_seed(0)
+    learner = D3QNLearner()
+    out = []
+    for fused in (True, False):
+        networks.FUSED_ATTENTION = fused
+        try:
+            times = []
+            for k in range(n + 3):
+                batch = buf.sample(rng, 100)
+                t = time.perf_counter()
+                learner.update(batch)
+                if k >= 3:
+                    times.append(time.perf_counter() - t)
+        finally:
+            networks.FUSED_ATTENTION = True
+        out.append(1e3 * statistics.median(times))
+    return out[0], out[1]
+
+
+def timed_run(scenario: str, episodes: int, threads: int) -> dict:
+    from crowdnav_mz.train import Options, train
+
+    with tempfile.TemporaryDirectory() as d:
+        o = Options(scenario=scenario, episodes=episodes, out=str(Path(d) / "run"),
+                    validate_every=10 ** 9, val_episodes=1, checkpoint_every=10 ** 9,
+                    progress=False, threads=threads)
+        train(o)
+        rows = _rows(Path(d) / "run" / "train.csv")
+    learned = [r for r in rows if r["td"] not in ("", "nan")]
+    act = sum(float(r["act_s"]) for r in learned)
+    learn = sum(float(r["learn_s"]) for r in learned)
+    minutes = (act + learn) / 60
+    steps = int(learned[-1]["updates"]) - int(learned[0]["updates"]) + 50
+    per_episode = (act + learn) / len(learned)
+    return {"episodes_timed": len(learned), "episodes_per_min": len(learned) / minutes,
+            "gradient_steps_per_min": steps / minutes,
+            "act_s_per_episode": act / len(learned), "learn_s_per_episode": learn / len(learned),
+            "mean_episode_steps": statistics.fmean(int(r["steps"]) for r in learned),
+            "projected_hours_for_10000_episodes": 10_000 * per_episode / 3600}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--scenario", default="complex")
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--run", default=None, help="summarise this run directory instead of timing")
+    a = p.parse_args()
+    if a.run:
+        print(json.dumps(summarise_run(Path(a.run)), indent=1))
+        return
+    import torch
+
+    torch.set_num_threads(a.threads)
+    ours, ref = time_updates(a.scenario)
+    rec = {"benchmark": "train_throughput", "scenario": a.scenario, "recipe": "hyp2nav E=2 hyper",
+           "update_ms": ours, "reference_style_update_ms": ref, "ratio": ref / ours,
+           **timed_run(a.scenario, a.episodes, a.threads), "threads": a.threads,
+           "machine": platform.processor() or platform.machine()}
+    print(json.dumps(rec, indent=1))
+
+
+if __name__ == "__main__":
+    main()
