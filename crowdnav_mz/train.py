@@ -204,6 +204,11 @@ def train(o: Options) -> dict[str, Any]:
                     for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
                         acc[k] += v
                 losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
+                bad = [k for k, v in losses.items() if not math.isfinite(v)]
+                if bad:
+                    raise FloatingPointError(
+                        f"episode {episode + 1}: non-finite {', '.join(bad)} during training; the"
+                        f" last checkpoint in {str(out)!r} is from before it")
             t_end = time.perf_counter()
             done_eps = episode + 1
             if done_eps % tc.target_update_episodes == 0:

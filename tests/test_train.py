@@ -79,6 +79,16 @@ def test_resume_continues_exactly(tmp_path, scenario_file):
     assert strip(ra) == strip(rb)
 
 
+def test_same_seed_same_run_other_seed_other_run(tmp_path, scenario_file):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    runs = {name: train(_tiny(tmp_path, sc, name, episodes=3, seed=seed))
+            for name, seed in (("a", 5), ("b", 5), ("c", 6))}
+    assert runs["a"]["episodes"] == 3
+    q = {n: load_checkpoint(tmp_path / n / "last.pt").learner.q.state_dict() for n in runs}
+    assert all(torch.equal(q["a"][k], q["b"][k]) for k in q["a"])
+    assert not all(torch.equal(q["a"][k], q["c"][k]) for k in q["a"])
+
+
 def test_resume_refuses_changed_options(tmp_path, scenario_file):
     sc = scenario_file(FEW_HUMANS, "two_circle")
     train(_tiny(tmp_path, sc, "run", episodes=2))
