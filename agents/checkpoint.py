@@ -22,7 +22,7 @@ import torch
 
 from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
 from crowdnav_mz.agents.networks import ModelConfig
-from crowdnav_mz.agents.planning import RewardWeights
+from crowdnav_mz.scenario import RewardSpec
 
 FORMAT = "crowdnav-mz/checkpoint"
 VERSION = 1
@@ -72,7 +72,7 @@ def save_checkpoint(path: str | os.PathLike, learner: D3QNLearner, **info: Any) 
 def learner_from_dict(d: dict[str, Any]) -> D3QNLearner:
     learner = D3QNLearner(ModelConfig(**d["model"]), TrainConfig(**d["train"]),
                           time_step_s=d["time_step_s"], v_pref=d["v_pref"],
-                          reward_weights=RewardWeights(**d["reward_weights"]))
+                          reward_weights=RewardSpec(**d["reward_weights"]))
     learner.load_networks(d["networks"])
     learner.update_target()
     return learner

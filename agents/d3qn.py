@@ -35,7 +35,8 @@ from torch import Tensor
 
 from crowdnav_mz.agents.networks import (N_ACTIONS, ModelConfig, QNetwork, StatePredictor,
                                          count_parameters, make_curiosity)
-from crowdnav_mz.agents.planning import Lookahead, RewardWeights
+from crowdnav_mz.agents.planning import Lookahead
+from crowdnav_mz.scenario import RewardSpec
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ class D3QNLearner:
 
     def __init__(self, model: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig(), *,
                  time_step_s: float = 0.25, v_pref: float = 1.0,
-                 reward_weights: RewardWeights = RewardWeights()) -> None:
+                 reward_weights: RewardSpec = RewardSpec()) -> None:
         self.model_config, self.train_config = model, train
         self.time_step_s, self.v_pref = float(time_step_s), float(v_pref)
         self.gamma_bar = train.gamma_per_s ** (self.time_step_s * self.v_pref)

@@ -16,38 +16,22 @@ the environment); in planning the humans come from the state predictor.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from crowdnav_mz.agents.networks import HUMAN_DIM, ROBOT_DIM
 from crowdnav_mz.env import unicycle_actions
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """The scenario's ``[reward]`` table (see :class:`crowdnav_mz.scenario.RewardSpec`)."""
-
-    success: float = 0.25
-    collision: float = -0.25
-    progress: float = 0.2
-    discomfort_dist_m: float = 0.2
-    discomfort: float = 1.0
-
-    @classmethod
-    def from_scenario(cls, scenario) -> "RewardWeights":
-        r = scenario.reward
-        return cls(r.success, r.collision, r.progress, r.discomfort_dist_m, r.discomfort)
-
+from crowdnav_mz.scenario import RewardSpec
 
 def _wrap(a: Tensor) -> Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
 class Lookahead:
-    """Kinematics and reward model of one scenario: ``Lookahead(time_step_s, weights)``."""
+    """Kinematics and reward model of one scenario: ``Lookahead(time_step_s, scenario.reward)``."""
 
-    def __init__(self, time_step_s: float = 0.25, weights: RewardWeights = RewardWeights()) -> None:
+    def __init__(self, time_step_s: float = 0.25, weights: RewardSpec = RewardSpec()) -> None:
         self.dt = float(time_step_s)
         self.w = weights
         rot, speed = unicycle_actions(1.0)   # speeds scale with the observation's v_pref

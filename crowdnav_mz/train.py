@@ -105,7 +105,6 @@ def train(o: Options) -> dict[str, Any]:
 
     from crowdnav_mz.agents.checkpoint import save_checkpoint, save_torch_atomic
     from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
-    from crowdnav_mz.agents.planning import RewardWeights
     from crowdnav_mz.evaluate import _progress, run_episodes
     from crowdnav_mz.metrics import summarize, step_discount
     from crowdnav_mz.runlog import CSVLogger, TensorBoardWriter, truncate_csv_after
@@ -134,7 +133,7 @@ def train(o: Options) -> dict[str, Any]:
 
     torch.manual_seed(o.seed)
     learner = D3QNLearner(mc, tc, time_step_s=scenario.time_step_s, v_pref=scenario.robot.v_pref_mps,
-                          reward_weights=RewardWeights.from_scenario(scenario))
+                          reward_weights=scenario.reward)
     env = RobotEnv(scenario, humans=o.humans, split="train")
     buffer = ReplayBuffer(tc.buffer_size, env.observation_space.shape[0])
     rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xD3]))

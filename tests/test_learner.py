@@ -9,7 +9,8 @@ import torch
 from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer, TrainConfig
 from crowdnav_mz.agents.networks import (GraphEncoder, HyperCuriosity, ModelConfig, QNetwork,
                                          StatePredictor, count_parameters)
-from crowdnav_mz.agents.planning import Lookahead, RewardWeights
+from crowdnav_mz.agents.planning import Lookahead
+from crowdnav_mz.scenario import RewardSpec
 from crowdnav_mz.wrappers import RobotEnv
 
 
@@ -123,7 +124,7 @@ def test_next_observation_and_reward_reproduce_the_environment():
     obs = torch.tensor(np.array([t[0] for t in trans]))
     act = torch.tensor([t[1] for t in trans])
     nxt = torch.tensor(np.array([t[4] for t in trans]))
-    la = Lookahead(0.25, RewardWeights())
+    la = Lookahead(0.25, RewardSpec())
     humans = la.previous_frame_humans(obs, act, nxt)
     rebuilt = la.next_observation(obs, act, humans)
     torch.testing.assert_close(rebuilt, nxt, atol=2e-5, rtol=0)
