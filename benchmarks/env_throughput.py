@@ -1,6 +1,6 @@
 """Environment throughput per crowd model, and each crowd model's time per crowd step.
 
-Rerun: ``python benchmarks/env_throughput.py [--steps 20000] [--crowds orca,social_force]
+Rerun: ``python benchmarks/env_throughput.py [--steps 20000] [--crowds orca,social_force,learned]
 [--out results.json]``
 
 Prints a JSON list of records. ``crowd_step`` records: one environment step of the ParallelEnv
@@ -91,7 +91,7 @@ def crowd_kernel_us(scenario: str, calls: int, crowd_name: str = "orca", seed: i
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=20000, help="environment steps per crowd size")
-    p.add_argument("--crowds", default="orca,social_force",
+    p.add_argument("--crowds", default="orca,social_force,learned",
                    help="comma-separated crowd models (registered names or module:Class)")
     p.add_argument("--out", default=None, help="also write the JSON here")
     args = p.parse_args()

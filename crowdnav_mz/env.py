@@ -93,7 +93,10 @@ Infos
 ``robot_0``: ``event`` (``"running"``, ``"success"``, ``"collision"``, ``"timeout"``),
 ``time_s``, ``min_distance_m`` (closest surface distance to any human during the step),
 ``discomfort`` (that distance below ``discomfort_dist_m``), ``progress_m``, ``collided_with``
-(``"human_k"``, ``"obstacle"`` or ``None``). ``human_k``: ``event`` and ``goal_reached``.
+(``"human_k"``, ``"obstacle"`` or ``None``). ``human_k``: ``event``, ``goal_reached`` (first
+arrival at its current goal this step) and ``collided`` (it overlaps another human at the end of
+the step, or came closer to the robot than the sum of radii during it: the collision term of its
+reward).
 
 Arguments
 ---------
@@ -375,8 +378,9 @@ class CrowdNavParallelEnv(ParallelEnv):
             terminated[ROBOT] = True
             truncated[ROBOT] = False
         obs = self._observe()
-        infos = {a: {"event": event, "goal_reached": g}
-                 for a, g in zip(self.human_agents, goal_reached.tolist())}
+        collided = ((h_gap < 0.0) | (d_h < 0.0)).tolist() if n else []
+        infos = {a: {"event": event, "goal_reached": g, "collided": c}
+                 for a, g, c in zip(self.human_agents, goal_reached.tolist(), collided)}
         infos[ROBOT] = {"event": event, "time_s": t, "min_distance_m": d_min,
                         "discomfort": d_min < rw.discomfort_dist_m, "progress_m": progress,
                         "collided_with": collided_with, "speed_limited": speed_limited}

@@ -7,6 +7,8 @@ scenario's), and prints the metrics of SPEC section 6 (:mod:`crowdnav_mz.metrics
 navigation time, average return and discomfort. ``--json PATH`` also writes them, with the
 per-episode records when ``--per-episode`` is given.
 
+``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
+ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
 model on the same test seeds and prints one table row per model — how a robot trained with one
 crowd fares against the others; ``--json`` then holds one summary per model.
@@ -180,8 +182,11 @@ def main(argv: list[str] | None = None) -> int:
                         " training run) instead of --robot")
     p.add_argument("--scenario", default="complex", help="scenario name or path to a .toml file")
     p.add_argument("--humans", default=None,
-                   help="crowd model: orca, social_force, linear, or package.module:Class (default:"
-                        " the scenario's); several, comma-separated, give one table row each")
+                   help="crowd model: orca, social_force, learned, linear, or package.module:Class"
+                        " (default: the scenario's); several, comma-separated, give one table row each")
+    p.add_argument("--humans-checkpoint", default=None,
+                   help="for --humans learned: a crowd checkpoint of train_humans (best.pt/last.pt)"
+                        " instead of the shipped model")
     p.add_argument("--episodes", type=int, default=1000, help="number of test episodes")
     p.add_argument("--first-seed", type=int, default=0, help="first test seed")
     p.add_argument("--json", default=None, help="write the metrics as JSON to this path")
@@ -213,6 +218,13 @@ def main(argv: list[str] | None = None) -> int:
         crowds = [None] if args.humans is None else [c.strip() for c in args.humans.split(",")]
         if any(not c for c in crowds if c is not None):
             raise ValueError(f"--humans {args.humans!r} has an empty crowd name")
+        if args.humans_checkpoint:
+            if "learned" not in crowds:
+                raise ValueError("--humans-checkpoint applies to --humans learned")
+            from crowdnav_mz.policies.learned import Learned
+
+            crowds = [Learned(checkpoint=args.humans_checkpoint) if c == "learned" else c
+                      for c in crowds]
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
                             progress=not args.no_progress) for c in crowds]
     except (ValueError, KeyError, FileNotFoundError) as exc:

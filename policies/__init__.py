@@ -1,10 +1,10 @@
 """Crowd models: the human-policy protocol, a registry, and the built-in models.
 
 ``make(name_or_spec, **params)`` builds a model from a registered name (``"orca"``,
-``"linear"``, ``"social_force"``), a ``"package.module:Class"`` string, a class, or returns an
+``"linear"``, ``"social_force"``, ``"learned"``), a ``"package.module:Class"`` string, a class, or returns an
 already-built object.
 ``register(name, target)`` adds a name. Models are imported lazily, so the registry costs nothing
-until a model is built (``learned`` will need torch; the others do not).
+until a model is built (``learned`` reads its checkpoint with torch; the others need no torch).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ _REGISTRY: dict[str, str | type] = {
     "orca": "crowdnav_mz.policies.orca:ORCA",
     "linear": "crowdnav_mz.policies.linear:Linear",
     "social_force": "crowdnav_mz.policies.social_force:SocialForce",
+    "learned": "crowdnav_mz.policies.learned:Learned",
 }
 
 

@@ -1,0 +1,348 @@
+"""A humans-only ``ParallelEnv`` for training crowd models, and its SuperSuit vectorisation.
+
+:class:`HumanCrowdEnv` is the crowd of a scenario without a robot: the agents are ``human_0 …
+human_{n-1}``; each walks to its goal and *leaves the episode* when it gets there. It wraps
+:class:`crowdnav_mz.env.CrowdNavParallelEnv` (same world, spawning, observations and rewards), with
+the robot parked far outside the scene, invisible, at rest, so it neither meets nor is seen by any
+human (the shipped scenarios hide the robot from humans, so a crowd trained without it sees what it
+will see in evaluation).
+
+Action Space
+------------
+Every human: ``Box(−v_max, v_max, (2,), float32)``, a world-frame velocity in m/s, with ``v_max``
+the largest preferred speed the scenario can give a human (the same box for all, as SuperSuit
+needs). A velocity longer than the human's own ``v_pref`` is scaled down to it. Out-of-box, NaN or
+wrongly shaped actions raise ``ValueError`` naming the human; an action for a human that has left
+raises too.
+
+Observation Space
+-----------------
+``Box(−inf, inf, (8 + 7n,), float32)``: the human observation of :mod:`crowdnav_mz.policies.base`.
+Humans that have left stand at their goal (velocity 0) and still fill other humans' neighbour
+slots.
+
+Rewards
+-------
+The humans' reward of the ParallelEnv: ``progress · (d_goal(t) − d_goal(t+1))``, ``+ success`` on
+the step it reaches its goal, ``+ collision`` on every step it overlaps another human at the step's
+end (weights from the scenario's ``[reward]`` table).
+
+Episode End
+-----------
+A human is *terminated* on the step it comes within its radius of its goal (its reward that step
+includes ``success``) and is removed from ``agents``. The remaining humans are *truncated* at the
+scenario's time limit. The episode is over when ``agents`` is empty. Goals are not renewed (the
+scenario's ``non_stop`` is overridden to false).
+
+Infos
+-----
+``goal_reached`` (this step), ``collided`` (overlaps another human at the end of this step),
+``time_s``.
+
+Vectorising with SuperSuit
+--------------------------
+SuperSuit turns a ParallelEnv into a vector env whose rows are agents
+(``pettingzoo_env_to_vec_env_v1``) and concatenates copies (``concat_vec_envs_v1``). Two of its
+behaviours are wrong for agents that leave mid-episode, so :func:`make_vec_env` does not use them:
+
+* ``black_death_v3`` declares the episode over only when every agent is terminated *and*
+  truncated, so an episode that ends by the time limit (truncation only) or by everyone arriving
+  (termination only) is reported one step late, after a step of all-zero observations; and it
+  replaces each agent's own done flags by that episode-wide flag, so the step on which a human
+  reached its goal is not marked terminal and a learner bootstraps through it.
+  :class:`KeepLeftAgents` is the replacement: it reports each agent's own flags on the step it
+  leaves, then keeps it as a row with zero observation, zero reward, ``terminated = True`` and
+  ``info["active"] = False`` until the episode ends on the step the last agent leaves.
+* ``concat_vec_envs_v1`` seeds copy ``k`` of a process with ``seed + k`` and process ``p`` with
+  ``seed + p``, so with several processes copy 1 of process 0 and copy 0 of process 1 run the same
+  episodes. :func:`reset_vec_env` seeds copy ``j`` (counted over all processes) with
+  ``seed + j``, so the episodes are distinct and the same whatever the number of processes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import BaseParallelWrapper
+
+from crowdnav_mz.env import ROBOT, SPEED_TOLERANCE, CrowdNavParallelEnv
+from crowdnav_mz.policies.base import CrowdSpec
+
+PARKED_ROBOT = (1.0e4, 1.0e4)
+"""Where the robot waits, at rest, while the humans train (metres, far from every scene)."""
+
+
+class HumanCrowdEnv(ParallelEnv):
+    __doc__ = __doc__
+    metadata = {"name": "crowdnav_mz_humans_v0", "render_modes": ["rgb_array"], "render_fps": 4,
+                "is_parallelizable": True}
+
+    def __init__(self, scenario: Any = "complex", *, split: str = "train",
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        overrides = {**overrides, "crowd__non_stop": False, "robot__visible": False,
+                     "robot__kinematics": "unicycle"}
+        self.env = CrowdNavParallelEnv(scenario, split=split, render_mode=render_mode, **overrides)
+        self.scenario = self.env.scenario
+        self.render_mode = render_mode
+        self.n_humans = n = self.env.n_humans
+        if n == 0:
+            raise ValueError(f"scenario {self.scenario.name!r} has no humans to train")
+        self.possible_agents = list(self.env.human_agents)
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.v_max = float(max(self.env._human_space_v))
+        self._action_space = spaces.Box(-self.v_max, self.v_max, (2,), np.float32)
+        self._observation_space = self.env.observation_space(self.possible_agents[0])
+        self._active = np.zeros(n, dtype=bool)
+        self.step_count = 0
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
+        return self._observation_space
+
+    def action_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
+        return self._action_space
+
+    def crowd_spec(self) -> CrowdSpec:
+        """The facts a crowd model needs (``policy.bind``): the inner env's, robot invisible."""
+        return self.env.crowd_spec()
+
+    @property
+    def human_v_pref(self) -> np.ndarray:
+        """This episode's preferred speed of each human (m/s)."""
+        return self.env.human_v_pref
+
+    @property
+    def human_obs_array(self) -> np.ndarray:
+        """The current observations of all humans, left ones included, stacked ``(n, 8 + 7n)``."""
+        return self.env.human_obs_array
+
+    def _check_agent(self, agent: str) -> None:
+        if agent not in self._index:
+            raise KeyError(f"unknown agent {agent!r}; agents are human_0 … human_{self.n_humans - 1}")
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode (``seed`` as :meth:`CrowdNavParallelEnv.reset`); the robot is parked."""
+        obs, _ = self.env.reset(seed=seed, options=options)
+        obs = self.env.set_state(robot_position=PARKED_ROBOT, robot_velocity=(0.0, 0.0))
+        self.agents = list(self.possible_agents)
+        self._active[:] = True
+        self.step_count = 0
+        return {a: obs[a] for a in self.agents}, {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise KeyError(f"unknown agent(s) in actions: {', '.join(map(repr, unknown))}")
+        left = [a for a in actions if not self._active[self._index[a]]]
+        if left:
+            raise ValueError(f"action(s) for human(s) that have left the episode: {', '.join(left)}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"missing action(s) for: {', '.join(missing)}")
+        v_pref = self.env.human_v_pref
+        inner = {ROBOT: 0}
+        for a, i in self._index.items():
+            if self._active[i]:
+                inner[a] = _limited_velocity(actions[a], a, self.v_max, float(v_pref[i]))
+            else:
+                inner[a] = np.zeros(2)
+        obs, rewards, _, truncs, infos = self.env.step(inner)
+        self.step_count += 1
+        time_up = truncs[self.possible_agents[0]]  # the inner episode ends only at the time limit
+        t = self.step_count * self.env.dt
+        out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
+        for a in self.agents:
+            i = self._index[a]
+            arrived = bool(infos[a]["goal_reached"])
+            out_obs[a] = obs[a]
+            out_rew[a] = rewards[a]
+            out_term[a] = arrived
+            out_trunc[a] = time_up and not arrived
+            out_info[a] = {"goal_reached": arrived, "collided": bool(infos[a]["collided"]),
+                           "time_s": t}
+            if arrived or time_up:
+                self._active[i] = False
+        self.agents = [a for a in self.agents if self._active[self._index[a]]]
+        if time_up:
+            self.agents = []
+        return out_obs, out_rew, out_term, out_trunc, out_info
+
+    def render(self):
+        return self.env.render()
+
+    def close(self):
+        self.env.close()
+
+
+def _limited_velocity(action: Any, agent: str, v_max: float, v_pref: float) -> np.ndarray:
+    try:
+        v = np.asarray(action, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise ValueError(f"action for {agent} must be a (vx, vy) velocity, got {action!r}") from None
+    if v.shape != (2,):
+        raise ValueError(f"action for {agent} must be a (vx, vy) velocity of shape (2,), got {action!r}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"action for {agent} is not finite: {action!r}")
+    if np.any(np.abs(v) > v_max * (1 + SPEED_TOLERANCE)):
+        raise ValueError(f"action for {agent} is outside its space: {v.tolist()} has a component"
+                         f" beyond ±{v_max} m/s")
+    speed = math.hypot(v[0], v[1])
+    if speed > v_pref:
+        v = v * (v_pref / speed)
+    return v
+
+
+class KeepLeftAgents(BaseParallelWrapper):
+    """Keeps every agent of a ParallelEnv present until its episode ends (SuperSuit needs a fixed
+    set of rows), with the per-agent flags a learner needs.
+
+    On the step an agent leaves, its own observation, reward and flags pass through. On later
+    steps of the episode it is a row with a zero observation, reward 0, ``terminated = True``,
+    ``truncated = False`` and ``info = {"active": False}``; its action is ignored. Rows of agents
+    still in the episode carry ``info["active"] = True``. The episode is over on the step the last
+    agent leaves, so ``all(terminated | truncated)`` is true exactly then, and not before.
+    """
+
+    def __init__(self, env: ParallelEnv) -> None:
+        super().__init__(env)
+        for a in env.possible_agents:
+            if not isinstance(env.observation_space(a), spaces.Box):
+                raise TypeError(f"KeepLeftAgents needs Box observation spaces; {a} has"
+                                f" {env.observation_space(a)}")
+        self._zeros = {a: np.zeros(env.observation_space(a).shape, env.observation_space(a).dtype)
+                       for a in env.possible_agents}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.env.possible_agents)
+        # No "active" key here: SuperSuit merges the reset infos of the next episode into the last
+        # step's infos, where it would overwrite that step's flags.
+        return ({a: obs.get(a, self._zeros[a]) for a in self.agents},
+                {a: dict(infos.get(a, {})) for a in self.agents})
+
+    def step(self, actions: dict[str, Any]):
+        live = list(self.env.agents)
+        obs, rew, term, trunc, infos = self.env.step({a: actions[a] for a in live})
+        out = ({}, {}, {}, {}, {})
+        for a in self.agents:
+            if a in obs:
+                vals = (obs[a], rew[a], bool(term[a]), bool(trunc[a]), {**infos[a], "active": True})
+            else:
+                vals = (self._zeros[a], 0.0, True, False, {"active": False})
+            for d, v in zip(out, vals):
+                d[a] = v
+        if not self.env.agents:
+            self.agents = []
+        return out
+
+
+def make_vec_env(scenario: Any = "complex", num_envs: int = 8, num_cpus: int = 0,
+                 split: str = "train", **overrides: Any):
+    """``num_envs`` copies of :class:`HumanCrowdEnv` as one gymnasium vector env whose rows are
+    humans (``num_envs · n_humans`` of them; copy ``j`` holds rows ``j·n … j·n + n − 1``), built
+    with SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and ``concat_vec_envs_v1`` over
+    :class:`KeepLeftAgents`. ``num_cpus > 1`` runs the copies in that many processes. Seed it with
+    :func:`reset_vec_env`; a finished copy starts its next episode on its own, continuing its
+    seed's stream."""
+    import supersuit as ss
+
+    for name, value, low in (("num_envs", num_envs, 1), ("num_cpus", num_cpus, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    env = KeepLeftAgents(HumanCrowdEnv(scenario, split=split, **overrides))
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    out = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="gymnasium")
+    out.rows_per_copy = len(env.possible_agents)
+    return out
+
+
+def reset_vec_env(vec, seed: int):
+    """Reset every copy of a :func:`make_vec_env` vector env, copy ``j`` with seed ``seed + j``
+    whatever the number of processes (SuperSuit's own ``reset(seed)`` gives overlapping seeds to
+    copies in different processes). Returns ``(observations, infos)`` like ``vec.reset``."""
+    from supersuit.vector.concat_vec_env import ConcatVecEnv
+    from supersuit.vector.multiproc_vec import ProcConcatVec, numpy_deepcopy
+
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    if isinstance(vec, ConcatVecEnv):
+        return vec.reset(seed=seed)       # copy j gets seed + j
+    if isinstance(vec, ProcConcatVec):
+        rows_per_copy = _rows_per_copy(vec)
+        for p, pipe in enumerate(vec.pipes):
+            # Process p holds copies from idx_starts[p] / rows_per_copy on, and seeds its k-th
+            # copy with the seed it is sent plus k.
+            pipe.send(("reset", (seed + vec.idx_starts[p] // rows_per_copy, None)))
+        infos = vec._receive_info()
+        return numpy_deepcopy(vec.observations_buffers), infos
+    raise TypeError(f"reset_vec_env needs a vector env from make_vec_env, got {type(vec).__name__}")
+
+
+def _rows_per_copy(vec) -> int:
+    rows = getattr(vec, "rows_per_copy", None)
+    if rows is None:
+        raise TypeError("reset_vec_env: this multi-process vector env was not made by make_vec_env")
+    return rows
+
+
+
+def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, first_seed: int = 0,
+                   split: str = "test", **overrides: Any) -> dict[str, Any]:
+    """Run a crowd model on ``episodes`` episodes of :class:`HumanCrowdEnv` (seeds
+    ``first_seed …``) and measure it per human:
+
+    * ``goal_rate`` — humans that reached their goal before the time limit;
+    * ``collision_rate`` — humans that overlapped another human at the end of at least one step
+      (before leaving);
+    * ``success_rate`` — reached the goal without any such overlap;
+    * ``time_to_goal_s`` — mean time to the goal of those that reached it;
+    * ``overlap_steps_per_human`` — mean number of overlapping steps.
+
+    ``crowd`` is anything :func:`crowdnav_mz.policies.make` accepts; it is bound to the env and
+    reset with each episode's seed, and acts for the humans still in the episode.
+    """
+    from crowdnav_mz import policies
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    env = HumanCrowdEnv(scenario, split=split, **overrides)
+    policy = policies.make(crowd)
+    if hasattr(policy, "bind"):
+        policy.bind(env.crowd_spec())
+    n = env.n_humans
+    reached = collided = succeeded = overlaps = humans = 0
+    times: list[float] = []
+    for k in range(episodes):
+        env.reset(seed=first_seed + k)
+        policy.reset(first_seed + k)
+        hit = np.zeros(n, dtype=bool)
+        while env.agents:
+            idx = [env._index[a] for a in env.agents]
+            v = np.asarray(policy.act(env.human_obs_array[idx]), dtype=np.float64)
+            _, _, term, _, infos = env.step(dict(zip(env.agents, v)))
+            for a, info in infos.items():
+                i = env._index[a]
+                if info["collided"]:
+                    hit[i] = True
+                    overlaps += 1
+                if term[a]:
+                    reached += 1
+                    succeeded += not hit[i]
+                    times.append(info["time_s"])
+        collided += int(hit.sum())
+        humans += n
+    env.close()
+    return {"crowd": getattr(policy, "name", type(policy).__name__), "scenario": env.scenario.name,
+            "episodes": episodes, "humans": humans, "goal_rate": reached / humans,
+            "collision_rate": collided / humans, "success_rate": succeeded / humans,
+            "time_to_goal_s": float(np.mean(times)) if times else math.nan,
+            "overlap_steps_per_human": overlaps / humans, "first_seed": first_seed, "split": split}

@@ -1,0 +1,241 @@
+"""Learned humans: a small policy network acting from the human observation.
+
+``Learned()`` (``--humans learned``) loads the crowd model shipped with the suite, trained on
+``complex`` by ``python -m crowdnav_mz.train_humans``; ``Learned(checkpoint=PATH)`` loads another
+one (a ``best.pt`` or ``last.pt`` of a ``train_humans`` run). One network drives every human
+(parameter sharing); it sees only that human's observation (:mod:`crowdnav_mz.policies.base`), so
+it drives crowds of any size.
+
+Features (:func:`features`), in each human's *goal frame* (x axis from the human towards its goal,
+y axis 90° to its left), so a policy is the same whichever way the scene is turned:
+
+* own state (5): ``min(d_goal, 6)/3``, velocity along x and y over ``v_pref``, radius, ``v_pref``;
+* per neighbour slot (7): relative position over 3 (x, y), relative velocity (neighbour's minus
+  own) over ``v_pref`` (x, y), surface gap ``|Δp| − r − r_k`` clipped to ``[−1, 3]``, ``r + r_k``,
+  ``is_robot``; padding slots are masked out.
+
+Network (:class:`CrowdPolicyNet`): an actor and a critic of the same shape, each a deep set —
+neighbour encoder ``7 → 64 → 64`` (tanh) pooled by masked mean and masked max, own-state encoder
+``5 → 64`` (tanh), then ``192 → 64 → out`` (tanh hidden layer); the actor outputs the mean of an
+isotropic Gaussian over a velocity in the goal frame in units of ``v_pref`` (one learned log
+standard deviation), the critic a value. ``act`` takes the mean, turns it into the world frame,
+shortens it to length 1 if longer and multiplies by ``v_pref``: a velocity in m/s.
+
+Inference runs in numpy (the same arithmetic as the torch module, tested to agree): a crowd step
+of 10 humans costs tens of microseconds instead of torch's per-call overhead.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .base import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, PX, PY, RADIUS,
+                   V_PREF, VX, VY, HumanPolicy, split_human_obs)
+
+SELF_FEATURES = 5
+NEIGHBOR_FEATURES = 7
+FORMAT = "crowdnav-mz/learned-humans"
+VERSION = 1
+DATA_DIR = Path(__file__).resolve().parent / "data"
+SHIPPED = {"complex": "learned_complex.pt"}
+"""Shipped crowd models by name (files in ``crowdnav_mz/policies/data``)."""
+
+_DIST_CAP_M = 6.0
+_POS_SCALE_M = 3.0
+_GAP_RANGE_M = (-1.0, 3.0)
+
+
+def features(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Goal-frame features of stacked human observations ``(m, 8 + 7K)``.
+
+    Returns ``own (m, 5)``, ``neighbors (m, K, 7)``, ``mask (m, K)`` (1.0 for a filled slot) and
+    ``frame (m, 2)``: the unit vector from each human to its goal (``(1, 0)`` when it stands on
+    it), whose rotation turns goal-frame vectors ``(x, y)`` into ``x·frame + y·frame⊥``."""
+    own, nb = split_human_obs(obs)
+    own = own.astype(np.float32, copy=False)
+    nb = nb.astype(np.float32, copy=False)
+    to_goal = own[:, [GX, GY]] - own[:, [PX, PY]]
+    dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
+    safe = np.where(dist > 1e-6, dist, 1.0)
+    ux = np.where(dist > 1e-6, to_goal[:, 0] / safe, 1.0).astype(np.float32)
+    uy = np.where(dist > 1e-6, to_goal[:, 1] / safe, 0.0).astype(np.float32)
+    v_pref = own[:, V_PREF]
+    inv_v = 1.0 / np.maximum(v_pref, 1e-6)
+    vx, vy = own[:, VX], own[:, VY]
+    own_f = np.stack([np.minimum(dist, _DIST_CAP_M) / _POS_SCALE_M,
+                      (vx * ux + vy * uy) * inv_v, (-vx * uy + vy * ux) * inv_v,
+                      own[:, RADIUS], v_pref], axis=1)
+    ux_, uy_ = ux[:, None], uy[:, None]
+    dx, dy = nb[:, :, N_DX], nb[:, :, N_DY]
+    wx, wy = nb[:, :, N_VX] - vx[:, None], nb[:, :, N_VY] - vy[:, None]
+    r_sum = nb[:, :, N_RADIUS] + own[:, RADIUS][:, None]
+    gap = np.clip(np.hypot(dx, dy) - r_sum, *_GAP_RANGE_M)
+    mask = nb[:, :, N_MASK]
+    nb_f = np.stack([(dx * ux_ + dy * uy_) / _POS_SCALE_M, (-dx * uy_ + dy * ux_) / _POS_SCALE_M,
+                     (wx * ux_ + wy * uy_) * inv_v[:, None], (-wx * uy_ + wy * ux_) * inv_v[:, None],
+                     gap, r_sum, nb[:, :, N_IS_ROBOT]], axis=2) * mask[:, :, None]
+    return (own_f.astype(np.float32), nb_f.astype(np.float32), mask.astype(np.float32),
+            np.stack([ux, uy], axis=1))
+
+
+def to_world(action: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """Goal-frame vectors ``(m, 2)`` into the world frame."""
+    ux, uy = frame[:, 0], frame[:, 1]
+    return np.stack([action[:, 0] * ux - action[:, 1] * uy,
+                     action[:, 0] * uy + action[:, 1] * ux], axis=1)
+
+
+def velocity_from_action(action: np.ndarray, frame: np.ndarray, v_pref: np.ndarray) -> np.ndarray:
+    """A goal-frame action in units of ``v_pref`` → a world-frame velocity in m/s, shortened to
+    ``v_pref`` when longer."""
+    w = to_world(np.asarray(action, dtype=np.float64), frame.astype(np.float64))
+    norm = np.hypot(w[:, 0], w[:, 1])
+    w *= (np.minimum(1.0, 1.0 / np.maximum(norm, 1e-12)) * v_pref)[:, None]
+    return w
+
+
+# --------------------------------------------------------------------------------- torch module
+
+def _torch_module():
+    import torch
+    from torch import nn
+
+    class DeepSet(nn.Module):
+        def __init__(self, hidden: int, out: int) -> None:
+            super().__init__()
+            self.nb1 = nn.Linear(NEIGHBOR_FEATURES, hidden)
+            self.nb2 = nn.Linear(hidden, hidden)
+            self.own = nn.Linear(SELF_FEATURES, hidden)
+            self.head1 = nn.Linear(3 * hidden, hidden)
+            self.head2 = nn.Linear(hidden, out)
+
+        def forward(self, own, nb, mask):
+            h = torch.tanh(self.nb2(torch.tanh(self.nb1(nb))))            # (m, K, H)
+            m = mask.unsqueeze(-1)
+            count = m.sum(1)
+            mean = (h * m).sum(1) / count.clamp(min=1.0)
+            mx = torch.where(m > 0, h, torch.full_like(h, -2.0)).amax(1) if h.shape[1] else \
+                torch.zeros_like(mean)
+            mx = torch.where(count > 0, mx, torch.zeros_like(mx))
+            z = torch.cat([torch.tanh(self.own(own)), mean, mx], dim=-1)
+            return self.head2(torch.tanh(self.head1(z)))
+
+    class CrowdPolicyNet(nn.Module):
+        """Actor (goal-frame velocity mean, in v_pref units) and critic, each a deep set."""
+
+        def __init__(self, hidden: int = 64, log_std: float = -0.5) -> None:
+            super().__init__()
+            self.hidden = hidden
+            self.actor = DeepSet(hidden, 2)
+            self.critic = DeepSet(hidden, 1)
+            self.log_std = nn.Parameter(torch.tensor(float(log_std)))
+            for mod in self.modules():
+                if isinstance(mod, nn.Linear):
+                    nn.init.orthogonal_(mod.weight, 2 ** 0.5)
+                    nn.init.zeros_(mod.bias)
+            nn.init.orthogonal_(self.actor.head2.weight, 0.01)
+            nn.init.orthogonal_(self.critic.head2.weight, 1.0)
+
+        def forward(self, own, nb, mask):
+            return self.actor(own, nb, mask), self.critic(own, nb, mask).squeeze(-1)
+
+    return CrowdPolicyNet
+
+
+def CrowdPolicyNet(hidden: int = 64, log_std: float = -0.5):
+    """The torch actor–critic (built lazily so that importing this module needs no torch)."""
+    return _torch_module()(hidden=hidden, log_std=log_std)
+
+
+# ------------------------------------------------------------------------------ numpy forward
+
+def _np_deepset(w: dict[str, np.ndarray], prefix: str, own, nb, mask) -> np.ndarray:
+    def lin(x, name):
+        key = f"{prefix}.{name}" if prefix else name
+        return x @ w[f"{key}.weight"].T + w[f"{key}.bias"]
+
+    h = np.tanh(lin(np.tanh(lin(nb, "nb1")), "nb2"))                     # (m, K, H)
+    m = mask[:, :, None]
+    count = m.sum(1)
+    mean = (h * m).sum(1) / np.maximum(count, 1.0)
+    if h.shape[1]:
+        mx = np.where(m > 0, h, -2.0).max(1)
+    else:
+        mx = np.zeros_like(mean)
+    mx = np.where(count > 0, mx, 0.0)
+    z = np.concatenate([np.tanh(lin(own, "own")), mean, mx], axis=-1)
+    return lin(np.tanh(lin(z, "head1")), "head2")
+
+
+def resolve_checkpoint(checkpoint: str | os.PathLike) -> Path:
+    """A shipped model's name or a file path → the file."""
+    if isinstance(checkpoint, str) and checkpoint in SHIPPED:
+        return DATA_DIR / SHIPPED[checkpoint]
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise ValueError(f"learned crowd checkpoint {str(checkpoint)!r} is neither a shipped model"
+                         f" ({', '.join(SHIPPED)}) nor a file")
+    return path
+
+
+def load_checkpoint(checkpoint: str | os.PathLike) -> dict[str, Any]:
+    """Read a learned-crowd checkpoint (a ``torch.save`` dict, format :data:`FORMAT`)."""
+    import torch
+
+    path = resolve_checkpoint(checkpoint)
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ValueError(f"{str(path)!r} is not a learned-crowd checkpoint (format {FORMAT!r});"
+                         " robot checkpoints load with evaluate --checkpoint")
+    if data.get("version") != VERSION:
+        raise ValueError(f"{str(path)!r}: learned-crowd checkpoint version {data.get('version')!r},"
+                         f" this suite reads version {VERSION}")
+    return data
+
+
+_ACTOR_LAYERS = ("nb1", "nb2", "own", "head1", "head2")
+
+
+def _actor_weights(state: dict[str, Any], where: str) -> dict[str, np.ndarray]:
+    w = {k: np.asarray(v.detach().cpu().numpy() if hasattr(v, "detach") else v, dtype=np.float32)
+         for k, v in state.items()}
+    missing = [f"{n}.{p}" for n in _ACTOR_LAYERS for p in ("weight", "bias") if f"{n}.{p}" not in w]
+    if missing:
+        raise ValueError(f"learned crowd weights {where}: missing {', '.join(missing)}")
+    return w
+
+
+class Learned(HumanPolicy):
+    """A trained crowd model (see the module docstring); deterministic: the actor's mean."""
+
+    name = "learned"
+
+    def __init__(self, checkpoint: str | os.PathLike = "complex") -> None:
+        super().__init__()
+        data = load_checkpoint(checkpoint)
+        self.checkpoint = str(checkpoint)
+        self.info = {k: data[k] for k in ("scenario", "update", "agent_steps", "metrics", "config")
+                     if k in data}
+        self._w = _actor_weights(data["actor"], str(checkpoint))
+
+    @classmethod
+    def from_weights(cls, actor_state: dict[str, Any]) -> "Learned":
+        """From an actor state dict (``CrowdPolicyNet().actor.state_dict()``) in memory."""
+        self = cls.__new__(cls)
+        HumanPolicy.__init__(self)
+        self.checkpoint = "<in memory>"
+        self.info = {}
+        self._w = _actor_weights(actor_state, "<in memory>")
+        return self
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        own, nb, mask, frame = features(obs)
+        mean = _np_deepset(self._w, "", own, nb, mask)
+        return velocity_from_action(mean, frame, own[:, 4].astype(np.float64))
+
+    def params(self) -> dict[str, Any]:
+        return {"checkpoint": self.checkpoint}
