@@ -13,7 +13,11 @@ each human leaves the episode at its goal) is driven by one shared
   a human's last step is terminal when it reached its goal and bootstrapped from its true last
   observation when the time limit cut it;
 * GAE (γ, λ), advantages normalised per update, ``--epochs`` passes of ``--minibatches``
-  minibatches, Adam, gradient norm clipped at 0.5.
+  minibatches, Adam, gradient norm clipped at 0.5;
+* the humans' reward is the environment's (progress, goal, collision), with the collision weight
+  ``--collision-reward`` (default −1.0 per overlapping step instead of the scenario's −0.25, the
+  robot's weight: with −0.25, 37 % of validation humans still overlapped someone after 50
+  updates, with −1.0 none did — one run each, seed 0).
 
 Validation every ``--validate-every`` updates: ``--val-episodes`` episodes of the validation split
 with the deterministic policy; its goal rate, collision rate and time to goal
@@ -65,6 +69,7 @@ class Options:
     entropy_coef: float = 0.0
     max_grad_norm: float = 0.5
     hidden: int = 64
+    collision_reward: float | None = -1.0
     seed: int = 0
     validate_every: int = 25
     val_episodes: int = 30
@@ -92,6 +97,17 @@ def _check(o: Options) -> None:
         raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1]; got {o.gamma}, {o.gae_lambda}")
     if o.lr <= 0:
         raise ValueError(f"lr must be > 0, got {o.lr}")
+    c = o.collision_reward
+    if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))
+                          or not math.isfinite(c) or c > 0):
+        raise ValueError(f"collision_reward must be a finite number <= 0 (or None), got {c!r}")
+
+
+def scenario_overrides(o: Options) -> dict[str, Any]:
+    """The scenario overrides of the training env: the collision weight, then ``o.overrides``
+    (a ``reward__collision`` among them wins)."""
+    extra = {} if o.collision_reward is None else {"reward__collision": float(o.collision_reward)}
+    return {**extra, **o.overrides}
 
 
 def update_seed(seed: int, update: int) -> int:
@@ -252,7 +268,7 @@ def checkpoint_dict(net, o: Options, scenario: str, update: int, agent_steps: in
     return {"format": FORMAT, "version": VERSION, "scenario": scenario, "update": update,
             "agent_steps": agent_steps, "metrics": metrics,
             "config": {"hidden": o.hidden, "seed": o.seed, "num_envs": o.num_envs,
-                       "rollout": o.rollout, "overrides": dict(o.overrides)},
+                       "rollout": o.rollout, "overrides": scenario_overrides(o)},
             "actor": {k: v.detach().clone() for k, v in net.actor.state_dict().items()},
             "log_std": float(net.log_std.detach())}
 
@@ -270,7 +286,7 @@ def train(o: Options) -> dict[str, Any]:
 
     _check(o)
     torch.set_num_threads(o.threads)
-    scenario = load_scenario(o.scenario, **o.overrides)
+    scenario = load_scenario(o.scenario, **scenario_overrides(o))
     out = Path(o.out)
     resume_path = out / "resume.pt"
     run_config = {k: v for k, v in asdict(o).items()
@@ -403,6 +419,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clip", type=float, default=d.clip, help="PPO ratio clip")
     p.add_argument("--entropy-coef", type=float, default=d.entropy_coef, help="entropy bonus weight")
     p.add_argument("--hidden", type=int, default=d.hidden, help="hidden width of the networks")
+    p.add_argument("--collision-reward", type=float, default=d.collision_reward,
+                   help="the humans' reward on each step they overlap someone while training"
+                        " (default -1.0; the scenario's weight, the robot's, is -0.25; a --set"
+                        " reward__collision=... wins)")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the whole run")
     p.add_argument("--validate-every", type=int, default=d.validate_every, help="updates between validations")
     p.add_argument("--val-episodes", type=int, default=d.val_episodes, help="validation episodes")
@@ -420,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
     o = Options(scenario=a.scenario, updates=a.updates, num_envs=a.num_envs, num_cpus=a.num_cpus,
                 rollout=a.rollout, epochs=a.epochs, minibatches=a.minibatches, lr=a.lr,
                 gamma=a.gamma, gae_lambda=a.gae_lambda, clip=a.clip, entropy_coef=a.entropy_coef,
-                hidden=a.hidden, seed=a.seed, validate_every=a.validate_every,
+                hidden=a.hidden, collision_reward=a.collision_reward, seed=a.seed, validate_every=a.validate_every,
                 val_episodes=a.val_episodes, checkpoint_every=a.checkpoint_every,
                 overrides=dict(a.overrides), out=out, resume=a.resume, threads=a.threads,
                 progress=not a.no_progress)
