@@ -31,6 +31,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from .base import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, PX, PY, RADIUS,
@@ -80,6 +81,58 @@ def features(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
                      gap, r_sum, nb[:, :, N_IS_ROBOT]], axis=2) * mask[:, :, None]
     return (own_f.astype(np.float32), nb_f.astype(np.float32), mask.astype(np.float32),
             np.stack([ux, uy], axis=1))
+
+
+@numba.njit(cache=True)
+def _features_kernel(obs, own_f, nb_f, mask, frame):
+    """:func:`features` in one loop (float32 throughout, the numpy version's arithmetic)."""
+    m = obs.shape[0]
+    K = (obs.shape[1] - 8) // 7
+    lo, hi = np.float32(_GAP_RANGE_M[0]), np.float32(_GAP_RANGE_M[1])
+    scale, cap = np.float32(_POS_SCALE_M), np.float32(_DIST_CAP_M)
+    for i in range(m):
+        px, py, vx, vy, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4]
+        ex, ey, vp = obs[i, 5] - px, obs[i, 6] - py, obs[i, 7]
+        d = np.float32(np.sqrt(ex * ex + ey * ey))
+        if d > 1e-6:
+            ux, uy = ex / d, ey / d
+        else:
+            ux, uy = np.float32(1.0), np.float32(0.0)
+        inv_v = np.float32(1.0) / max(vp, np.float32(1e-6))
+        frame[i, 0], frame[i, 1] = ux, uy
+        own_f[i, 0] = min(d, cap) / scale
+        own_f[i, 1] = (vx * ux + vy * uy) * inv_v
+        own_f[i, 2] = (-vx * uy + vy * ux) * inv_v
+        own_f[i, 3] = r
+        own_f[i, 4] = vp
+        for k in range(K):
+            b = 8 + 7 * k
+            mk = obs[i, b + 6]
+            mask[i, k] = mk
+            dx, dy = obs[i, b], obs[i, b + 1]
+            wx, wy = obs[i, b + 2] - vx, obs[i, b + 3] - vy
+            r_sum = obs[i, b + 4] + r
+            gap = min(max(np.float32(np.sqrt(dx * dx + dy * dy)) - r_sum, lo), hi)
+            nb_f[i, k, 0] = (dx * ux + dy * uy) / scale * mk
+            nb_f[i, k, 1] = (-dx * uy + dy * ux) / scale * mk
+            nb_f[i, k, 2] = (wx * ux + wy * uy) * inv_v * mk
+            nb_f[i, k, 3] = (-wx * uy + wy * ux) * inv_v * mk
+            nb_f[i, k, 4] = gap * mk
+            nb_f[i, k, 5] = r_sum * mk
+            nb_f[i, k, 6] = obs[i, b + 5] * mk
+
+
+def fast_features(obs: np.ndarray):
+    """:func:`features` through one numba loop (the same values to float32 rounding)."""
+    own, _ = split_human_obs(obs)          # checks the layout
+    obs = np.ascontiguousarray(obs, dtype=np.float32)
+    m, K = obs.shape[0], (obs.shape[1] - 8) // 7
+    own_f = np.empty((m, SELF_FEATURES), np.float32)
+    nb_f = np.empty((m, K, NEIGHBOR_FEATURES), np.float32)
+    mask = np.empty((m, K), np.float32)
+    frame = np.empty((m, 2), np.float32)
+    _features_kernel(obs, own_f, nb_f, mask, frame)
+    return own_f, nb_f, mask, frame
 
 
 def to_world(action: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -174,7 +227,11 @@ def _np_deepset(w: dict[str, np.ndarray], prefix: str, own, nb, mask) -> np.ndar
 def resolve_checkpoint(checkpoint: str | os.PathLike) -> Path:
     """A shipped model's name or a file path → the file."""
     if isinstance(checkpoint, str) and checkpoint in SHIPPED:
-        return DATA_DIR / SHIPPED[checkpoint]
+        path = DATA_DIR / SHIPPED[checkpoint]
+        if not path.is_file():
+            raise ValueError(f"the shipped learned crowd {checkpoint!r} is missing ({path});"
+                             " the installation is incomplete")
+        return path
     path = Path(checkpoint)
     if not path.is_file():
         raise ValueError(f"learned crowd checkpoint {str(checkpoint)!r} is neither a shipped model"
@@ -218,8 +275,8 @@ class Learned(HumanPolicy):
         super().__init__()
         data = load_checkpoint(checkpoint)
         self.checkpoint = str(checkpoint)
-        self.info = {k: data[k] for k in ("scenario", "update", "agent_steps", "metrics", "config")
-                     if k in data}
+        self.info = {k: data[k] for k in ("scenario", "update", "agent_steps", "metrics", "config",
+                                          "manifest") if k in data}
         self._w = _actor_weights(data["actor"], str(checkpoint))
 
     @classmethod
@@ -233,7 +290,7 @@ class Learned(HumanPolicy):
         return self
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        own, nb, mask, frame = features(obs)
+        own, nb, mask, frame = fast_features(obs)
         mean = _np_deepset(self._w, "", own, nb, mask)
         return velocity_from_action(mean, frame, own[:, 4].astype(np.float64))
 

@@ -225,6 +225,22 @@ def test_numpy_inference_equals_the_torch_actor():
     assert value.shape == (env.n_humans,)
 
 
+def test_the_numba_features_equal_the_numpy_ones():
+    from crowdnav_mz.policies.learned import fast_features
+
+    env = HumanCrowdEnv("generalization")
+    env.reset(seed=4)
+    for _ in range(6):
+        env.step({a: np.full(2, 0.4) for a in env.agents})
+    obs = env.human_obs_array
+    obs[3, 5:7] = obs[3, 0:2]                        # a human standing on its goal
+    for a, b in zip(features(obs), fast_features(obs)):
+        assert a.shape == b.shape
+        assert np.allclose(a, b, atol=1e-6)
+    with pytest.raises(ValueError, match="not 8"):
+        fast_features(obs[:, :12])
+
+
 def test_learned_policy_turns_with_the_scene_and_keeps_to_v_pref():
     env = HumanCrowdEnv("complex")
     env.reset(seed=5)
@@ -347,3 +363,15 @@ def test_rollout_masks_left_humans_and_bootstraps_only_where_it_should():
     running[-1] = False
     t_idx, r_idx = np.nonzero(running)
     assert np.allclose(b["next_value"][t_idx, r_idx], b["value"][t_idx + 1, r_idx])
+
+
+# ------------------------------------------------------------------------ the shipped model
+
+def test_shipped_learned_crowd_walks_to_its_goals_and_avoids_better_than_linear():
+    crowd = policies.make("learned")
+    assert crowd.info["scenario"] == "complex"
+    assert crowd.info["manifest"]["command"].startswith("python -m crowdnav_mz.train_humans")
+    learned = evaluate_crowd(crowd, "complex", episodes=10, split="val")
+    linear = evaluate_crowd("linear", "complex", episodes=10, split="val")
+    assert learned["goal_rate"] >= 0.9
+    assert learned["collision_rate"] < linear["collision_rate"] / 2
