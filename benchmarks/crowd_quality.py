@@ -1,13 +1,14 @@
 """How well each crowd model walks: goal reaching and collisions among the humans, same seeds.
 
 Rerun: ``python benchmarks/crowd_quality.py [--crowds orca,social_force,learned,linear]
-[--scenarios complex,generalization] [--episodes 200] [--out results.json]``
+[--scenarios complex,generalization,corridor,doorway] [--episodes 200] [--out results.json]``
 
 For each scenario and crowd model, :func:`crowdnav_mz.human_env.evaluate_crowd` runs the same
 test-split episodes of the humans-only env (no robot; each human walks to one goal and leaves
 there; goals are not renewed) and reports per human: ``goal_rate`` (reached its goal within the
 time limit), ``collision_rate`` (overlapped another human at the end of at least one step),
-``success_rate`` (reached it without overlapping), ``time_to_goal_s`` and
+``wall_hit_rate`` (ended at least one step overlapping an obstacle), ``success_rate`` (reached it
+without either), ``time_to_goal_s`` and
 ``overlap_steps_per_human``, plus ``act_us`` (mean time of the model's ``act`` per crowd step).
 Prints a JSON list of records.
 """
@@ -48,7 +49,7 @@ class _Timed:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--crowds", default="orca,social_force,learned,linear")
-    p.add_argument("--scenarios", default="complex,generalization")
+    p.add_argument("--scenarios", default="complex,generalization,corridor,doorway")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--out", default=None, help="also write the JSON here")

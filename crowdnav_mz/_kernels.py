@@ -159,13 +159,12 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
             row[o + 6] = 1.0
 
 
-SPAWN_CIRCLE, SPAWN_SQUARE, SPAWN_STATIC = 0, 1, 2
-
-
 @_jit
-def clear_of_obstacles(x, y, margin, walls, closed):
-    """Whether ``(x, y)`` is at least ``margin`` from every segment of ``walls`` ``(k, 4)`` and
-    outside every closed polygon (even-odd rule over the edges flagged in ``closed``)."""
+def signed_wall_distance(x, y, walls, closed):
+    """Distance from ``(x, y)`` to the nearest segment of ``walls`` ``(k, 4)`` (``inf`` without
+    walls), negative when the point is inside a closed polygon (even-odd rule over the edges
+    flagged in ``closed``)."""
+    best = np.inf
     crossings = 0
     for k in range(walls.shape[0]):
         ax, ay, bx, by = walls[k, 0], walls[k, 1], walls[k, 2], walls[k, 3]
@@ -174,12 +173,31 @@ def clear_of_obstacles(x, y, margin, walls, closed):
         t = 0.0
         if len2 > 0.0:
             t = min(1.0, max(0.0, ((x - ax) * ex + (y - ay) * ey) / len2))
-        if math.hypot(x - ax - t * ex, y - ay - t * ey) < margin:
-            return False
+        d = math.hypot(x - ax - t * ex, y - ay - t * ey)
+        if d < best:
+            best = d
         if closed[k] and (ay > y) != (by > y):
             if x < ax + (y - ay) * ex / ey:
                 crossings += 1
-    return crossings % 2 == 0
+    return -best if crossings % 2 == 1 else best
+
+
+@_jit
+def wall_gaps(pos, radius, walls, closed, out):
+    """Surface distance of each circle ``pos[i]``, ``radius[i]`` to the walls into ``out``
+    (:func:`signed_wall_distance` minus the radius: negative when it overlaps one)."""
+    for i in range(pos.shape[0]):
+        out[i] = signed_wall_distance(pos[i, 0], pos[i, 1], walls, closed) - radius[i]
+
+
+SPAWN_CIRCLE, SPAWN_SQUARE, SPAWN_STATIC = 0, 1, 2
+
+
+@_jit
+def clear_of_obstacles(x, y, margin, walls, closed):
+    """Whether ``(x, y)`` is at least ``margin`` (>= 0) from every segment of ``walls`` ``(k, 4)``
+    and outside every closed polygon (even-odd rule over the edges flagged in ``closed``)."""
+    return signed_wall_distance(x, y, walls, closed) >= margin
 
 
 @_jit

@@ -25,7 +25,8 @@ Rewards
 -------
 The humans' reward of the ParallelEnv: ``progress · (d_goal(t) − d_goal(t+1))``, ``+ success`` on
 the step it reaches its goal, ``+ collision`` on every step it overlaps another human at the step's
-end (weights from the scenario's ``[reward]`` table).
+end; here also ``+ collision`` on every step it ends overlapping an obstacle (weights from the
+scenario's ``[reward]`` table).
 
 Episode End
 -----------
@@ -37,7 +38,7 @@ scenario's ``non_stop`` is overridden to false).
 Infos
 -----
 ``goal_reached`` (this step), ``collided`` (overlaps another human at the end of this step),
-``time_s``.
+``hit_wall`` (overlaps an obstacle at the end of this step), ``time_s``.
 
 Vectorising with SuperSuit
 --------------------------
@@ -69,6 +70,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
+from crowdnav_mz import _kernels as _k
 from crowdnav_mz.env import ROBOT, SPEED_TOLERANCE, CrowdNavParallelEnv
 from crowdnav_mz.policies.base import CrowdSpec
 
@@ -99,6 +101,9 @@ class HumanCrowdEnv(ParallelEnv):
         self._observation_space = self.env.observation_space(self.possible_agents[0])
         self._active = np.zeros(n, dtype=bool)
         self.step_count = 0
+        self._walls = self.scenario.wall_segments()
+        self._closed = self.scenario.wall_closed()
+        self._wall_gap = np.full(n, np.inf)
 
     def observation_space(self, agent: str) -> spaces.Box:
         self._check_agent(agent)
@@ -156,18 +161,23 @@ class HumanCrowdEnv(ParallelEnv):
                 inner[a] = np.zeros(2)
         obs, rewards, _, truncs, infos = self.env.step(inner)
         self.step_count += 1
+        if len(self._walls):
+            _k.wall_gaps(self.env.world.position[1:], self.env.human_radius, self._walls,
+                         self._closed, self._wall_gap)
+        w_collision = self.scenario.reward.collision
         time_up = truncs[self.possible_agents[0]]  # the inner episode ends only at the time limit
         t = self.step_count * self.env.dt
         out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
         for a in self.agents:
             i = self._index[a]
             arrived = bool(infos[a]["goal_reached"])
+            hit_wall = bool(self._wall_gap[i] < 0.0)
             out_obs[a] = obs[a]
-            out_rew[a] = rewards[a]
+            out_rew[a] = rewards[a] + (w_collision if hit_wall else 0.0)
             out_term[a] = arrived
             out_trunc[a] = time_up and not arrived
             out_info[a] = {"goal_reached": arrived, "collided": bool(infos[a]["collided"]),
-                           "time_s": t}
+                           "hit_wall": hit_wall, "time_s": t}
             if arrived or time_up:
                 self._active[i] = False
         self.agents = [a for a in self.agents if self._active[self._index[a]]]
@@ -303,7 +313,8 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
     * ``goal_rate`` — humans that reached their goal before the time limit;
     * ``collision_rate`` — humans that overlapped another human at the end of at least one step
       (before leaving);
-    * ``success_rate`` — reached the goal without any such overlap;
+    * ``wall_hit_rate`` — humans that ended at least one step overlapping an obstacle;
+    * ``success_rate`` — reached the goal without any such overlap or wall contact;
     * ``time_to_goal_s`` — mean time to the goal of those that reached it;
     * ``overlap_steps_per_human`` — mean number of overlapping steps.
 
@@ -319,12 +330,13 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
     if hasattr(policy, "bind"):
         policy.bind(env.crowd_spec())
     n = env.n_humans
-    reached = collided = succeeded = overlaps = humans = 0
+    reached = collided = walled = succeeded = overlaps = humans = 0
     times: list[float] = []
     for k in range(episodes):
         env.reset(seed=first_seed + k)
         policy.reset(first_seed + k)
         hit = np.zeros(n, dtype=bool)
+        wall = np.zeros(n, dtype=bool)
         while env.agents:
             idx = [env._index[a] for a in env.agents]
             v = np.asarray(policy.act(env.human_obs_array[idx]), dtype=np.float64)
@@ -334,15 +346,18 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
                 if info["collided"]:
                     hit[i] = True
                     overlaps += 1
+                wall[i] |= info["hit_wall"]
                 if term[a]:
                     reached += 1
-                    succeeded += not hit[i]
+                    succeeded += not (hit[i] or wall[i])
                     times.append(info["time_s"])
         collided += int(hit.sum())
+        walled += int(wall.sum())
         humans += n
     env.close()
     return {"crowd": getattr(policy, "name", type(policy).__name__), "scenario": env.scenario.name,
             "episodes": episodes, "humans": humans, "goal_rate": reached / humans,
-            "collision_rate": collided / humans, "success_rate": succeeded / humans,
+            "collision_rate": collided / humans, "wall_hit_rate": walled / humans,
+            "success_rate": succeeded / humans,
             "time_to_goal_s": float(np.mean(times)) if times else math.nan,
             "overlap_steps_per_human": overlaps / humans, "first_seed": first_seed, "split": split}

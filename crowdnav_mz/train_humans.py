@@ -19,11 +19,18 @@ each human leaves the episode at its goal) is driven by one shared
   robot's weight: with −0.25, 37 % of validation humans still overlapped someone after 50
   updates, with −1.0 none did — one run each, seed 0).
 
-Validation every ``--validate-every`` updates: ``--val-episodes`` episodes of the validation split
-with the deterministic policy; its goal rate, collision rate and time to goal
-(:func:`crowdnav_mz.human_env.evaluate_crowd`).
+``--scenario a,b,c`` trains one policy on several scenarios: each update collects one rollout
+in each (``--num-envs`` copies of each) and takes its PPO steps on all of them together
+(neighbour and wall slots padded to the widest scenario). The policy sees a scenario's walls as
+neighbour slots (:mod:`crowdnav_mz.policies.learned`); in the humans env, ending a step overlapping
+an obstacle costs the collision weight too.
 
-Output directory ``--out``: ``best.pt`` (best validation ``goal_rate − collision_rate``) and
+Validation every ``--validate-every`` updates: ``--val-episodes`` episodes of the validation split
+of each scenario with the deterministic policy; goal rate, collision rate, wall-hit rate and time
+to goal averaged over the scenarios (:func:`crowdnav_mz.human_env.evaluate_crowd`); the score is
+goal rate minus collision rate minus wall-hit rate.
+
+Output directory ``--out``: ``best.pt`` (best validation score) and
 ``last.pt``, small checkpoints that load with ``--humans learned`` semantics
 (``Learned(checkpoint=PATH)``, or ``--humans learned`` plus ``--humans-checkpoint`` where a command
 has it); ``resume.pt`` (networks, optimiser, counters) for ``--resume``; ``train.csv`` (one row per
@@ -45,11 +52,12 @@ from typing import Any
 
 import numpy as np
 
-TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate", "return",
+TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate",
+                "wall_hit_rate", "return",
                 "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "std",
                 "rollout_s", "learn_s", "wall_s"]
-VAL_FIELDS = ["update", "agent_steps", "goal_rate", "collision_rate", "success_rate",
-              "time_to_goal_s", "score", "best", "wall_s"]
+VAL_FIELDS = ["update", "agent_steps", "goal_rate", "collision_rate", "wall_hit_rate",
+              "success_rate", "time_to_goal_s", "score", "best", "wall_s"]
 
 
 @dataclass
@@ -110,9 +118,19 @@ def scenario_overrides(o: Options) -> dict[str, Any]:
     return {**extra, **o.overrides}
 
 
-def update_seed(seed: int, update: int) -> int:
-    """Base seed of update ``update``'s episodes (copy ``j`` gets this plus ``j``)."""
-    return int(np.random.SeedSequence([seed, update, 0x48]).generate_state(2, np.uint64)[0] >> 2)
+def update_seed(seed: int, update: int, scenario_index: int = 0) -> int:
+    """Base seed of update ``update``'s episodes in the run's ``scenario_index``-th scenario (copy
+    ``j`` gets this plus ``j``)."""
+    key = [seed, update, 0x48] + ([scenario_index] if scenario_index else [])
+    return int(np.random.SeedSequence(key).generate_state(2, np.uint64)[0] >> 2)
+
+
+def scenario_names(o: Options) -> list[str]:
+    """The run's scenarios (``--scenario a,b,c``)."""
+    names = [x.strip() for x in str(o.scenario).split(",")]
+    if not all(names) or len(set(names)) != len(names):
+        raise ValueError(f"--scenario {o.scenario!r}: give distinct, non-empty names separated by commas")
+    return names
 
 
 def _torch_batch(own, nb, mask):
@@ -121,18 +139,19 @@ def _torch_batch(own, nb, mask):
     return torch.from_numpy(own), torch.from_numpy(nb), torch.from_numpy(mask)
 
 
-def collect(vec, net, o: Options, update: int, gen) -> dict[str, Any]:
-    """One rollout of ``o.rollout`` steps from freshly seeded episodes; arrays ``(T, B, …)``."""
+def collect(vec, net, o: Options, update: int, gen, walls=None, scenario_index: int = 0) -> dict[str, Any]:
+    """One rollout of ``o.rollout`` steps from freshly seeded episodes of one scenario (its
+    ``walls`` go into the features); arrays ``(T, B, …)``."""
     import torch
 
     from crowdnav_mz.human_env import reset_vec_env
     from crowdnav_mz.policies.learned import features, velocity_from_action
 
-    obs, _ = reset_vec_env(vec, update_seed(o.seed, update))
+    obs, _ = reset_vec_env(vec, update_seed(o.seed, update, scenario_index))
     T, B = o.rollout, obs.shape[0]
-    K = (obs.shape[1] - 8) // 7
+    K = (obs.shape[1] - 8) // 7 + (0 if walls is None else len(walls))
     own_b = np.zeros((T, B, 5), np.float32)
-    nb_b = np.zeros((T, B, K, 7), np.float32)
+    nb_b = np.zeros((T, B, K, 8), np.float32)
     mask_b = np.zeros((T, B, K), np.float32)
     act_b = np.zeros((T, B, 2), np.float32)
     logp_b = np.zeros((T, B), np.float32)
@@ -142,14 +161,15 @@ def collect(vec, net, o: Options, update: int, gen) -> dict[str, Any]:
     trunc_b = np.zeros((T, B), bool)
     active_b = np.zeros((T, B), bool)
     next_val_b = np.zeros((T, B), np.float32)    # V of the true next state (0 when terminal)
-    arrived = collided_any = left = 0
+    arrived = collided_any = walled_any = left = 0
     ep_returns = []
     row_return = np.zeros(B)
     row_collided = np.zeros(B, bool)
+    row_walled = np.zeros(B, bool)
     std = float(net.log_std.detach().exp())
     with torch.no_grad():
         for t in range(T):
-            own, nb, mask, frame = features(obs)
+            own, nb, mask, frame = features(obs, walls)
             mean, value = net(*_torch_batch(own, nb, mask))
             mean = mean.numpy()
             action = (mean + std * gen.standard_normal(mean.shape)).astype(np.float32)
@@ -166,20 +186,23 @@ def collect(vec, net, o: Options, update: int, gen) -> dict[str, Any]:
             cut = np.flatnonzero(trunc.astype(bool) & active)
             if cut.size:
                 last = np.stack([infos[b]["terminal_observation"] for b in cut])
-                _, v_cut = net(*_torch_batch(*features(last)[:3]))
+                _, v_cut = net(*_torch_batch(*features(last, walls)[:3]))
                 next_val_b[t, cut] = v_cut.numpy()
             row_return += np.where(active, rew, 0.0)
             row_collided |= active & np.array([inf.get("collided", False) for inf in infos])
+            row_walled |= active & np.array([inf.get("hit_wall", False) for inf in infos])
             ended = active & (term.astype(bool) | trunc.astype(bool))
             for b in np.flatnonzero(ended):
                 left += 1
                 arrived += bool(infos[b].get("goal_reached", False))
                 collided_any += bool(row_collided[b])
+                walled_any += bool(row_walled[b])
                 ep_returns.append(row_return[b])
                 row_return[b] = 0.0
                 row_collided[b] = False
+                row_walled[b] = False
             obs = obs2
-        _, v_last = net(*_torch_batch(*features(obs)[:3]))
+        _, v_last = net(*_torch_batch(*features(obs, walls)[:3]))
     follow = np.concatenate([val_b[1:], v_last.numpy()[None]], axis=0)
     next_val_b = np.where(trunc_b, next_val_b, follow)
     next_val_b[term_b] = 0.0
@@ -188,6 +211,7 @@ def collect(vec, net, o: Options, update: int, gen) -> dict[str, Any]:
             "active": active_b, "next_value": next_val_b,
             "stats": {"humans_done": left, "goal_rate": arrived / left if left else math.nan,
                       "collision_rate": collided_any / left if left else math.nan,
+                      "wall_hit_rate": walled_any / left if left else math.nan,
                       "return": float(np.mean(ep_returns)) if ep_returns else math.nan,
                       "agent_steps": int(active_b.sum())}}
 
@@ -210,24 +234,41 @@ def gae(reward, value, next_value, done, gamma: float, lam: float) -> np.ndarray
     return adv.astype(np.float32)
 
 
-def ppo_update(net, optimizer, batch: dict[str, Any], o: Options, gen) -> dict[str, float]:
+def flatten_batches(batches: list[dict[str, Any]], o: Options) -> dict[str, np.ndarray]:
+    """The active rows of one or more rollouts (one per scenario) as flat arrays, with their GAE
+    advantages and returns; neighbour slots padded (masked) to the widest scenario."""
+    width = max(b["nb"].shape[2] for b in batches)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("own", "nb", "mask", "action", "logp",
+                                                          "adv", "ret")}
+    for b in batches:
+        done = b["terminated"] | b["truncated"]
+        adv = gae(b["reward"], b["value"], b["next_value"], done, o.gamma, o.gae_lambda)
+        keep = np.flatnonzero(b["active"].reshape(-1))
+        pad = width - b["nb"].shape[2]
+        rows = {k: b[k].reshape(-1, *b[k].shape[2:])[keep] for k in ("own", "nb", "mask", "action",
+                                                                     "logp")}
+        rows["nb"] = np.pad(rows["nb"], ((0, 0), (0, pad), (0, 0)))
+        rows["mask"] = np.pad(rows["mask"], ((0, 0), (0, pad)))
+        rows["adv"] = adv.reshape(-1)[keep]
+        rows["ret"] = (adv + b["value"]).reshape(-1)[keep]
+        for k, v in rows.items():
+            parts[k].append(v)
+    return {k: np.ascontiguousarray(np.concatenate(v, axis=0)) for k, v in parts.items()}
+
+
+def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Options, gen) -> dict[str, float]:
     import torch
 
-    done = batch["terminated"] | batch["truncated"]
-    adv = gae(batch["reward"], batch["value"], batch["next_value"], done, o.gamma, o.gae_lambda)
-    ret = adv + batch["value"]
-    keep = batch["active"].reshape(-1)
-    idx = np.flatnonzero(keep)
-    if idx.size == 0:
+    data = flatten_batches(batches, o)
+    if data["adv"].size == 0:
         return {k: math.nan for k in ("policy_loss", "value_loss", "entropy", "approx_kl",
                                       "clip_fraction")}
-    flat = {k: torch.from_numpy(np.ascontiguousarray(batch[k].reshape(-1, *batch[k].shape[2:])[idx]))
-            for k in ("own", "nb", "mask", "action", "logp")}
-    a = adv.reshape(-1)[idx]
+    flat = {k: torch.from_numpy(data[k]) for k in ("own", "nb", "mask", "action", "logp", "ret")}
+    a = data["adv"]
     a = (a - a.mean()) / (a.std() + 1e-8)
     flat["adv"] = torch.from_numpy(a.astype(np.float32))
-    flat["ret"] = torch.from_numpy(ret.reshape(-1)[idx])
-    n = idx.size
+    flat["ret"] = flat["ret"].float()
+    n = a.size
     mb = max(1, n // o.minibatches)
     acc = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0,
            "clip_fraction": 0.0}
@@ -286,7 +327,8 @@ def train(o: Options) -> dict[str, Any]:
 
     _check(o)
     torch.set_num_threads(o.threads)
-    scenario = load_scenario(o.scenario, **scenario_overrides(o))
+    scenarios = [load_scenario(n, **scenario_overrides(o)) for n in scenario_names(o)]
+    label = ",".join(sc.name for sc in scenarios)
     out = Path(o.out)
     resume_path = out / "resume.pt"
     run_config = {k: v for k, v in asdict(o).items()
@@ -317,11 +359,12 @@ def train(o: Options) -> dict[str, Any]:
     (out / "config.json").write_text(json.dumps({"options": run_config,
                                                  "parameters": sum(p.numel() for p in net.parameters())},
                                                 indent=1))
-    vec = make_vec_env(scenario, o.num_envs, o.num_cpus, split="train")
+    vecs = [make_vec_env(sc, o.num_envs, o.num_cpus, split="train") for sc in scenarios]
+    walls = [sc.wall_segments().astype(np.float32) for sc in scenarios]
     train_log = CSVLogger(out / "train.csv", TRAIN_FIELDS, append=start > 0)
     val_log = CSVLogger(out / "validation.csv", VAL_FIELDS, append=start > 0)
     tb = TensorBoardWriter(out / "tb", filename_suffix=f".from{start}")
-    bar = _progress(o.updates, o.progress, f"train crowd on {scenario.name}")
+    bar = _progress(o.updates, o.progress, f"train crowd on {label}")
     if bar is not None:
         bar.update(start)
     t0 = time.perf_counter() - wall_before
@@ -333,19 +376,20 @@ def train(o: Options) -> dict[str, Any]:
             gen = np.random.default_rng(np.random.SeedSequence([o.seed, update, 0x50]))
             torch.manual_seed(int(gen.integers(2**62)))
             t_roll = time.perf_counter()
-            batch = collect(vec, net, o, update, gen)
+            batches = [collect(v, net, o, update, gen, w, i)
+                       for i, (v, w) in enumerate(zip(vecs, walls))]
             t_learn = time.perf_counter()
-            losses = ppo_update(net, optimizer, batch, o, gen)
+            losses = ppo_update(net, optimizer, batches, o, gen)
             bad = [k for k, v in losses.items() if not math.isfinite(v)]
             if bad:
                 raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"
                                          f" last checkpoint in {str(out)!r} is from before it")
             done = update + 1
-            stats = batch["stats"]
+            stats = _pool_stats([b["stats"] for b in batches])
             agent_steps += stats["agent_steps"]
             row = {"update": done, "agent_steps": agent_steps, "episodes": stats["humans_done"],
                    "goal_rate": stats["goal_rate"], "collision_rate": stats["collision_rate"],
-                   "return": stats["return"], **losses, "std": float(net.log_std.exp()),
+                   "wall_hit_rate": stats["wall_hit_rate"], "return": stats["return"], **losses, "std": float(net.log_std.exp()),
                    "rollout_s": t_learn - t_roll, "learn_s": time.perf_counter() - t_learn,
                    "wall_s": time.perf_counter() - t0}
             train_log.log(row)
@@ -359,21 +403,23 @@ def train(o: Options) -> dict[str, Any]:
                                 ret=f"{row['return']:.2f}")
             is_last = done == o.updates
             if done % o.validate_every == 0 or is_last:
-                s = evaluate_crowd(Learned.from_weights(net.actor.state_dict()), scenario,
-                                   episodes=o.val_episodes, split="val")
-                score = s["goal_rate"] - s["collision_rate"]
+                crowd = Learned.from_weights(net.actor.state_dict())
+                per = [evaluate_crowd(crowd, sc, episodes=o.val_episodes, split="val")
+                       for sc in scenarios]
+                last_val = {k: float(np.mean([x[k] for x in per]))
+                            for k in ("goal_rate", "collision_rate", "wall_hit_rate",
+                                      "success_rate", "time_to_goal_s")}
+                score = last_val["goal_rate"] - last_val["collision_rate"] - last_val["wall_hit_rate"]
                 improved = score > best_score
                 best_score = max(best_score, score)
-                last_val = {k: s[k] for k in ("goal_rate", "collision_rate", "success_rate",
-                                              "time_to_goal_s")}
                 val_log.log({"update": done, "agent_steps": agent_steps, **last_val, "score": score,
                              "best": improved, "wall_s": time.perf_counter() - t0})
                 tb.add_scalars({f"val/{k}": v for k, v in last_val.items()}, done)
                 if improved:
-                    save_torch_atomic(checkpoint_dict(net, o, scenario.name, done, agent_steps,
+                    save_torch_atomic(checkpoint_dict(net, o, label, done, agent_steps,
                                                       {"validation": last_val}), out / "best.pt")
             if done % o.checkpoint_every == 0 or is_last or done % o.validate_every == 0:
-                save_torch_atomic(checkpoint_dict(net, o, scenario.name, done, agent_steps,
+                save_torch_atomic(checkpoint_dict(net, o, label, done, agent_steps,
                                                   {"validation": last_val}), out / "last.pt")
                 save_torch_atomic({"run_config": run_config, "update": done,
                                    "agent_steps": agent_steps, "net": net.state_dict(),
@@ -386,9 +432,23 @@ def train(o: Options) -> dict[str, Any]:
         train_log.close()
         val_log.close()
         tb.close()
-        vec.close()
+        for v in vecs:
+            v.close()
     return {"updates": o.updates, "agent_steps": agent_steps, "best_validation_score": best_score,
             "validation": last_val, "wall_s": time.perf_counter() - t0, "out": str(out)}
+
+
+def _pool_stats(stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rollout statistics of several scenarios pooled over their humans."""
+    done = sum(s["humans_done"] for s in stats)
+
+    def pooled(key: str) -> float:
+        if not done:
+            return math.nan
+        return sum(s[key] * s["humans_done"] for s in stats if s["humans_done"]) / done
+
+    return {"humans_done": done, "agent_steps": sum(s["agent_steps"] for s in stats),
+            **{k: pooled(k) for k in ("goal_rate", "collision_rate", "wall_hit_rate", "return")}}
 
 
 def _override(text: str) -> tuple[str, Any]:
@@ -405,7 +465,9 @@ def main(argv: list[str] | None = None) -> int:
     d = Options()
     p = argparse.ArgumentParser(prog="python -m crowdnav_mz.train_humans",
                                 description=__doc__.split("\n")[0])
-    p.add_argument("--scenario", default=d.scenario, help="scenario name or .toml path (default complex)")
+    p.add_argument("--scenario", default=d.scenario,
+                   help="scenario name or .toml path, or several comma-separated (one policy for"
+                        " all, each update collects a rollout in each; default complex)")
     p.add_argument("--updates", type=int, default=d.updates, help="PPO updates in total")
     p.add_argument("--num-envs", type=int, default=d.num_envs, help="environment copies (rows = copies × humans)")
     p.add_argument("--num-cpus", type=int, default=d.num_cpus,
@@ -436,7 +498,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
-    out = a.out or f"runs/humans-{Path(a.scenario).stem}-seed{a.seed}"
+    out = a.out or f"runs/humans-{'-'.join(Path(x).stem for x in a.scenario.split(','))}-seed{a.seed}"
     o = Options(scenario=a.scenario, updates=a.updates, num_envs=a.num_envs, num_cpus=a.num_cpus,
                 rollout=a.rollout, epochs=a.epochs, minibatches=a.minibatches, lr=a.lr,
                 gamma=a.gamma, gae_lambda=a.gae_lambda, clip=a.clip, entropy_coef=a.entropy_coef,

@@ -1,7 +1,7 @@
 """Learned humans: a small policy network acting from the human observation.
 
 ``Learned()`` (``--humans learned``) loads the crowd model shipped with the suite, trained on
-``complex`` by ``python -m crowdnav_mz.train_humans``; ``Learned(checkpoint=PATH)`` loads another
+``complex``, ``corridor`` and ``doorway`` together by ``python -m crowdnav_mz.train_humans``; ``Learned(checkpoint=PATH)`` loads another
 one (a ``best.pt`` or ``last.pt`` of a ``train_humans`` run). One network drives every human
 (parameter sharing); it sees only that human's observation (:mod:`crowdnav_mz.policies.base`), so
 it drives crowds of any size.
@@ -10,12 +10,15 @@ Features (:func:`features`), in each human's *goal frame* (x axis from the human
 y axis 90° to its left), so a policy is the same whichever way the scene is turned:
 
 * own state (5): ``min(d_goal, 6)/3``, velocity along x and y over ``v_pref``, radius, ``v_pref``;
-* per neighbour slot (7): relative position over 3 (x, y), relative velocity (neighbour's minus
+* per neighbour slot (8): relative position over 3 (x, y), relative velocity (neighbour's minus
   own) over ``v_pref`` (x, y), surface gap ``|Δp| − r − r_k`` clipped to ``[−1, 3]``, ``r + r_k``,
-  ``is_robot``; padding slots are masked out.
+  ``is_robot``, ``is_wall`` (0); padding slots are masked out;
+* per wall segment of the bound scenario (``CrowdSpec.walls``), after the neighbour slots, the
+  same 8 features of the segment's closest point as a standing agent of radius 0 (``is_wall`` 1);
+  a segment whose gap is :data:`WALL_RANGE_M` or more is masked out.
 
 Network (:class:`CrowdPolicyNet`): an actor and a critic of the same shape, each a deep set —
-neighbour encoder ``7 → 64 → 64`` (tanh) pooled by masked mean and masked max, own-state encoder
+neighbour encoder ``8 → 64 → 64`` (tanh) pooled by masked mean and masked max, own-state encoder
 ``5 → 64`` (tanh), then ``192 → 64 → out`` (tanh hidden layer); the actor outputs the mean of an
 isotropic Gaussian over a velocity in the goal frame in units of ``v_pref`` (one learned log
 standard deviation), the critic a value. ``act`` takes the mean, turns it into the world frame,
@@ -38,11 +41,13 @@ from .base import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY,
                    V_PREF, VX, VY, HumanPolicy, split_human_obs)
 
 SELF_FEATURES = 5
-NEIGHBOR_FEATURES = 7
+NEIGHBOR_FEATURES = 8
+WALL_RANGE_M = 3.0
+"""Wall segments farther than this (surface gap, m) are masked out of a human's features."""
 FORMAT = "crowdnav-mz/learned-humans"
-VERSION = 1
+VERSION = 2
 DATA_DIR = Path(__file__).resolve().parent / "data"
-SHIPPED = {"complex": "learned_complex.pt"}
+SHIPPED = {"default": "learned_default.pt"}
 """Shipped crowd models by name (files in ``crowdnav_mz/policies/data``)."""
 
 _DIST_CAP_M = 6.0
@@ -50,10 +55,21 @@ _POS_SCALE_M = 3.0
 _GAP_RANGE_M = (-1.0, 3.0)
 
 
-def features(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Goal-frame features of stacked human observations ``(m, 8 + 7K)``.
+def _walls_array(walls) -> np.ndarray:
+    w = np.zeros((0, 4), np.float32) if walls is None else np.asarray(walls, np.float32)
+    if w.size == 0:
+        return np.zeros((0, 4), np.float32)
+    if w.ndim != 2 or w.shape[1] != 4 or not np.all(np.isfinite(w)):
+        raise ValueError(f"walls must be finite segments (k, 4), got shape {w.shape}")
+    return np.ascontiguousarray(w)
 
-    Returns ``own (m, 5)``, ``neighbors (m, K, 7)``, ``mask (m, K)`` (1.0 for a filled slot) and
+
+def features(obs: np.ndarray, walls=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Goal-frame features of stacked human observations ``(m, 8 + 7K)`` and wall segments
+    ``walls`` ``(W, 4)`` (``x1, y1, x2, y2``; none by default).
+
+    Returns ``own (m, 5)``, ``neighbors (m, K + W, 8)``, ``mask (m, K + W)`` (1.0 for a filled
+    slot or a wall in range) and
     ``frame (m, 2)``: the unit vector from each human to its goal (``(1, 0)`` when it stands on
     it), whose rotation turns goal-frame vectors ``(x, y)`` into ``x·frame + y·frame⊥``."""
     own, nb = split_human_obs(obs)
@@ -76,18 +92,37 @@ def features(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     r_sum = nb[:, :, N_RADIUS] + own[:, RADIUS][:, None]
     gap = np.clip(np.hypot(dx, dy) - r_sum, *_GAP_RANGE_M)
     mask = nb[:, :, N_MASK]
+    # Walls: the closest point of each segment, as a standing agent of radius 0.
+    w = _walls_array(walls)
+    a, e = w[None, :, :2], w[None, :, 2:] - w[None, :, :2]
+    p = own[:, None, [PX, PY]]
+    len2 = (e * e).sum(-1)
+    t = np.clip(((p - a) * e).sum(-1) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
+    c = a + t[..., None] * e - p                                         # (m, W, 2)
+    w_gap = np.hypot(c[..., 0], c[..., 1]) - own[:, RADIUS][:, None]
+    dx = np.concatenate([dx, c[..., 0]], axis=1)
+    dy = np.concatenate([dy, c[..., 1]], axis=1)
+    wx = np.concatenate([wx, np.broadcast_to(-vx[:, None], w_gap.shape)], axis=1)
+    wy = np.concatenate([wy, np.broadcast_to(-vy[:, None], w_gap.shape)], axis=1)
+    gap = np.concatenate([gap, np.clip(w_gap, *_GAP_RANGE_M)], axis=1)
+    r_sum = np.concatenate([r_sum, np.broadcast_to(own[:, RADIUS][:, None], w_gap.shape)], axis=1)
+    is_robot = np.concatenate([nb[:, :, N_IS_ROBOT], np.zeros_like(w_gap)], axis=1)
+    is_wall = np.concatenate([np.zeros_like(mask), np.ones_like(w_gap)], axis=1)
+    mask = np.concatenate([mask, (w_gap < WALL_RANGE_M).astype(np.float32)], axis=1)
     nb_f = np.stack([(dx * ux_ + dy * uy_) / _POS_SCALE_M, (-dx * uy_ + dy * ux_) / _POS_SCALE_M,
                      (wx * ux_ + wy * uy_) * inv_v[:, None], (-wx * uy_ + wy * ux_) * inv_v[:, None],
-                     gap, r_sum, nb[:, :, N_IS_ROBOT]], axis=2) * mask[:, :, None]
+                     gap, r_sum, is_robot, is_wall], axis=2) * mask[:, :, None]
     return (own_f.astype(np.float32), nb_f.astype(np.float32), mask.astype(np.float32),
             np.stack([ux, uy], axis=1))
 
 
 @numba.njit(cache=True)
-def _features_kernel(obs, own_f, nb_f, mask, frame):
+def _features_kernel(obs, walls, own_f, nb_f, mask, frame):
     """:func:`features` in one loop (float32 throughout, the numpy version's arithmetic)."""
     m = obs.shape[0]
     K = (obs.shape[1] - 8) // 7
+    W = walls.shape[0]
+    w_range = np.float32(WALL_RANGE_M)
     lo, hi = np.float32(_GAP_RANGE_M[0]), np.float32(_GAP_RANGE_M[1])
     scale, cap = np.float32(_POS_SCALE_M), np.float32(_DIST_CAP_M)
     for i in range(m):
@@ -120,18 +155,40 @@ def _features_kernel(obs, own_f, nb_f, mask, frame):
             nb_f[i, k, 4] = gap * mk
             nb_f[i, k, 5] = r_sum * mk
             nb_f[i, k, 6] = obs[i, b + 5] * mk
+            nb_f[i, k, 7] = 0.0
+        for j in range(W):
+            ax, ay = walls[j, 0], walls[j, 1]
+            ex, ey = walls[j, 2] - ax, walls[j, 3] - ay
+            len2 = ex * ex + ey * ey
+            t = np.float32(0.0)
+            if len2 > 0:
+                t = min(max(((px - ax) * ex + (py - ay) * ey) / len2, np.float32(0.0)), np.float32(1.0))
+            dx, dy = ax + t * ex - px, ay + t * ey - py
+            w_gap = np.float32(np.sqrt(dx * dx + dy * dy)) - r
+            mk = np.float32(1.0) if w_gap < w_range else np.float32(0.0)
+            k = K + j
+            mask[i, k] = mk
+            nb_f[i, k, 0] = (dx * ux + dy * uy) / scale * mk
+            nb_f[i, k, 1] = (-dx * uy + dy * ux) / scale * mk
+            nb_f[i, k, 2] = (-vx * ux - vy * uy) * inv_v * mk
+            nb_f[i, k, 3] = (vx * uy - vy * ux) * inv_v * mk
+            nb_f[i, k, 4] = min(max(w_gap, lo), hi) * mk
+            nb_f[i, k, 5] = r * mk
+            nb_f[i, k, 6] = 0.0
+            nb_f[i, k, 7] = mk
 
 
-def fast_features(obs: np.ndarray):
+def fast_features(obs: np.ndarray, walls=None):
     """:func:`features` through one numba loop (the same values to float32 rounding)."""
     own, _ = split_human_obs(obs)          # checks the layout
     obs = np.ascontiguousarray(obs, dtype=np.float32)
-    m, K = obs.shape[0], (obs.shape[1] - 8) // 7
+    w = _walls_array(walls)
+    m, K = obs.shape[0], (obs.shape[1] - 8) // 7 + w.shape[0]
     own_f = np.empty((m, SELF_FEATURES), np.float32)
     nb_f = np.empty((m, K, NEIGHBOR_FEATURES), np.float32)
     mask = np.empty((m, K), np.float32)
     frame = np.empty((m, 2), np.float32)
-    _features_kernel(obs, own_f, nb_f, mask, frame)
+    _features_kernel(obs, w, own_f, nb_f, mask, frame)
     return own_f, nb_f, mask, frame
 
 
@@ -263,6 +320,10 @@ def _actor_weights(state: dict[str, Any], where: str) -> dict[str, np.ndarray]:
     missing = [f"{n}.{p}" for n in _ACTOR_LAYERS for p in ("weight", "bias") if f"{n}.{p}" not in w]
     if missing:
         raise ValueError(f"learned crowd weights {where}: missing {', '.join(missing)}")
+    if w["nb1.weight"].shape[1] != NEIGHBOR_FEATURES or w["own.weight"].shape[1] != SELF_FEATURES:
+        raise ValueError(f"learned crowd weights {where}: input sizes {w['own.weight'].shape[1]},"
+                         f" {w['nb1.weight'].shape[1]}; this version reads {SELF_FEATURES},"
+                         f" {NEIGHBOR_FEATURES}")
     return w
 
 
@@ -271,7 +332,7 @@ class Learned(HumanPolicy):
 
     name = "learned"
 
-    def __init__(self, checkpoint: str | os.PathLike = "complex") -> None:
+    def __init__(self, checkpoint: str | os.PathLike = "default") -> None:
         super().__init__()
         data = load_checkpoint(checkpoint)
         self.checkpoint = str(checkpoint)
@@ -289,8 +350,13 @@ class Learned(HumanPolicy):
         self._w = _actor_weights(actor_state, "<in memory>")
         return self
 
+    def bind(self, spec) -> None:
+        """Take the scenario's walls (``spec.walls``) into the features."""
+        super().bind(spec)
+        self._walls = _walls_array(getattr(spec, "walls", ()) or None)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
-        own, nb, mask, frame = fast_features(obs)
+        own, nb, mask, frame = fast_features(obs, getattr(self, "_walls", None))
         mean = _np_deepset(self._w, "", own, nb, mask)
         return velocity_from_action(mean, frame, own[:, 4].astype(np.float64))
 

@@ -233,7 +233,7 @@ def test_wheel_contains_the_mapped_packages(tmp_path):
                      "crowdnav_mz/agents/orca_robot.py", "crowdnav_mz/scenarios/complex.toml",
                      "crowdnav_mz/scenarios/simple.toml", "crowdnav_mz/scenarios/complex_square.toml",
                      "crowdnav_mz/scenarios/generalization.toml",
-                     "crowdnav_mz/policies/learned.py", "crowdnav_mz/policies/data/learned_complex.pt",
+                     "crowdnav_mz/policies/learned.py", "crowdnav_mz/policies/data/learned_default.pt",
                      "crowdnav_mz/human_env.py", "crowdnav_mz/train_humans.py"]:
         assert required in names, required
     assert not any(n.startswith(("agents/", "policies/", "scenarios/", "tests/")) for n in names)

@@ -225,20 +225,53 @@ def test_numpy_inference_equals_the_torch_actor():
     assert value.shape == (env.n_humans,)
 
 
-def test_the_numba_features_equal_the_numpy_ones():
+@pytest.mark.parametrize("name", ["generalization", "doorway"])
+def test_the_numba_features_equal_the_numpy_ones(name):
     from crowdnav_mz.policies.learned import fast_features
 
-    env = HumanCrowdEnv("generalization")
+    env = HumanCrowdEnv(name)
     env.reset(seed=4)
     for _ in range(6):
         env.step({a: np.full(2, 0.4) for a in env.agents})
     obs = env.human_obs_array
     obs[3, 5:7] = obs[3, 0:2]                        # a human standing on its goal
-    for a, b in zip(features(obs), fast_features(obs)):
+    walls = env.crowd_spec().walls
+    for a, b in zip(features(obs, walls), fast_features(obs, walls)):
         assert a.shape == b.shape
         assert np.allclose(a, b, atol=1e-6)
     with pytest.raises(ValueError, match="not 8"):
         fast_features(obs[:, :12])
+    with pytest.raises(ValueError, match="walls"):
+        fast_features(obs, [[0.0, 1.0, 2.0]])
+
+
+def test_a_wall_is_a_standing_neighbour_at_its_closest_point():
+    from crowdnav_mz.policies.learned import WALL_RANGE_M
+
+    # A human at the origin walking to (0, 5) (its goal frame: x = +y of the world) at 0.5 m/s,
+    # a wall from (1, -1) to (1, 1) and a far one.
+    obs = np.array([[0, 0, 0, 0.5, 0.3, 0, 5, 1.0]], np.float32)
+    walls = [(1.0, -1.0, 1.0, 1.0), (20.0, 0.0, 21.0, 0.0)]
+    _, nb, mask, frame = features(obs, walls)
+    assert np.allclose(frame, [[0.0, 1.0]])
+    assert mask.tolist() == [[1.0, 0.0]]                 # the far wall is out of range
+    # closest point (1, 0): goal frame x = 0, y = -1 (to the right); relative velocity -v.
+    assert np.allclose(nb[0, 0], [0.0, -1 / 3, -0.5, 0.0, 1.0 - 0.3, 0.3, 0.0, 1.0], atol=1e-6)
+    assert np.all(nb[0, 1] == 0.0)
+    assert WALL_RANGE_M == 3.0
+
+
+def test_touching_a_wall_costs_the_collision_weight_in_the_humans_env():
+    env = HumanCrowdEnv("corridor")
+    env.reset(seed=0)
+    walls = env.scenario.wall_segments()
+    x1, y1, x2, y2 = walls[0]
+    pos = env.env.world.position[1:].copy()
+    pos[0] = [(x1 + x2) / 2, (y1 + y2) / 2]              # centred on a wall
+    env.env.set_state(human_positions=pos, human_velocities=np.zeros_like(pos))
+    _, rew, _, _, info = env.step({a: np.zeros(2) for a in env.agents})
+    assert info["human_0"]["hit_wall"] and not any(info[a]["hit_wall"] for a in env.agents[1:])
+    assert rew["human_0"] == pytest.approx(env.scenario.reward.collision, abs=1e-12)
 
 
 def test_learned_policy_turns_with_the_scene_and_keeps_to_v_pref():
@@ -283,7 +316,7 @@ def test_gae_by_hand():
 
 
 def _opts(out, **kw):
-    base = dict(scenario="complex", updates=2, num_envs=2, rollout=24, epochs=2, minibatches=2,
+    base = dict(scenario="simple,doorway", updates=2, num_envs=2, rollout=24, epochs=2, minibatches=2,
                 validate_every=2, val_episodes=2, checkpoint_every=1, out=str(out), progress=False)
     base.update(kw)
     return Options(**base)
@@ -300,9 +333,10 @@ def test_training_writes_checkpoints_that_load_and_resume_equals_an_unbroken_run
         assert torch.equal(a["actor"][k], b["actor"][k]), k
     rows = (tmp_path / "b" / "train.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
+    assert a["scenario"] == "simple,doorway"
     crowd = policies.make("learned", checkpoint=tmp_path / "a" / "best.pt")
-    s = evaluate_crowd(crowd, "complex", episodes=1)
-    assert 0.0 <= s["goal_rate"] <= 1.0
+    s = evaluate_crowd(crowd, "doorway", episodes=1)
+    assert 0.0 <= s["goal_rate"] <= 1.0 and 0.0 <= s["wall_hit_rate"] <= 1.0
     with pytest.raises(ValueError, match="different options"):
         train(_opts(tmp_path / "b", updates=4, resume=True, lr=1e-3))
     with pytest.raises(FileExistsError):
@@ -315,6 +349,10 @@ def test_learned_checkpoint_errors(tmp_path):
     torch.save({"format": "crowdnav-mz/checkpoint"}, tmp_path / "robot.pt")
     with pytest.raises(ValueError, match="not a learned-crowd checkpoint"):
         Learned(checkpoint=tmp_path / "robot.pt")
+    state = {k: v for k, v in CrowdPolicyNet().actor.state_dict().items()}
+    state["nb1.weight"] = state["nb1.weight"][:, :7]            # an older feature layout
+    with pytest.raises(ValueError, match="input sizes"):
+        Learned.from_weights(state)
 
 
 def test_parallel_env_reports_which_humans_collided():
@@ -369,9 +407,11 @@ def test_rollout_masks_left_humans_and_bootstraps_only_where_it_should():
 
 def test_shipped_learned_crowd_walks_to_its_goals_and_avoids_better_than_linear():
     crowd = policies.make("learned")
-    assert crowd.info["scenario"] == "complex"
+    assert crowd.info["scenario"] == "complex,corridor,doorway"
     assert crowd.info["manifest"]["command"].startswith("python -m crowdnav_mz.train_humans")
     learned = evaluate_crowd(crowd, "complex", episodes=10, split="val")
     linear = evaluate_crowd("linear", "complex", episodes=10, split="val")
     assert learned["goal_rate"] >= 0.9
     assert learned["collision_rate"] < linear["collision_rate"] / 2
+    corridor = evaluate_crowd(crowd, "corridor", episodes=10, split="val")
+    assert corridor["goal_rate"] >= 0.6 and corridor["wall_hit_rate"] == 0.0

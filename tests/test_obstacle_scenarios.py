@@ -48,8 +48,9 @@ def test_polygon_interiors_are_rejected():
 
 
 @pytest.mark.parametrize("name,crowd", [("corridor", "orca"), ("corridor", "social_force"),
-                                        ("corridor", "linear"), ("doorway", "orca"),
-                                        ("doorway", "social_force")])
+                                        ("corridor", "linear"), ("corridor", "learned"),
+                                        ("doorway", "orca"), ("doorway", "social_force"),
+                                        ("doorway", "learned")])
 def test_crowds_keep_humans_out_of_the_walls(name, crowd):
     env = crowdnav_mz.make_robot_env(name, humans=crowd)
     s = env.env.scenario
