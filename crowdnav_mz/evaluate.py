@@ -4,8 +4,11 @@ Runs ``--episodes`` episodes of the robot ``--robot`` (or a trained one, ``--che
 on the *test* split (seeds ``--first-seed …``; the train and validation splits draw from other
 streams, see :mod:`crowdnav_mz.env`), with the crowd model ``--humans`` (default: the
 scenario's), and prints the metrics of SPEC section 6 (:mod:`crowdnav_mz.metrics`): success / collision / timeout rates with 95 % intervals,
-navigation time, average return and discomfort. ``--json PATH`` also writes them, with the
-per-episode records when ``--per-episode`` is given.
+navigation time, average return and discomfort — and the social-navigation metrics of Francis
+et al. (2023): path length, minimum distance to a human, time in personal space, mean absolute
+jerk and minimum time to collision (:func:`crowdnav_mz.metrics.social_metrics`). ``--json PATH``
+also writes them, with the per-episode records (each with its social metrics) when
+``--per-episode`` is given.
 
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
@@ -25,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from crowdnav_mz import metrics
 from crowdnav_mz.scenario import load_scenario
@@ -64,14 +69,23 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         obs, info = env.reset(seed=seed)
         robot.reset(seed)
         rewards, dmins = [], []
+        world = env.env.world
+        pos, vel = [world.position.copy()], [world.velocity.copy()]
         while True:
             obs, reward, terminated, truncated, info = env.step(robot.act(obs))
             rewards.append(float(reward))
             dmins.append(float(info["min_distance_m"]))
+            pos.append(world.position.copy())
+            vel.append(world.velocity.copy())
             if terminated or truncated:
                 break
+        P, V = np.array(pos), np.array(vel)
+        social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:],
+                                        world.radius[0] + world.radius[1:], dmins,
+                                        env.env.dt, info["event"], info["time_s"])
         records.append(metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
-                                             rewards=rewards, min_distances_m=dmins))
+                                             rewards=rewards, min_distances_m=dmins,
+                                             social=social))
         counts[info["event"]] += 1
         if bar is not None:
             bar.update(1)
@@ -116,7 +130,22 @@ def format_summary(s: dict[str, Any]) -> str:
         f"  discomfort     {100 * s['discomfort_frequency']:.2f} % of steps"
         f" (mean min distance {'n/a' if math.isnan(disc) else f'{disc:.3f} m'} on those steps)",
     ]
+    so = s.get("social")
+    if so:
+        lines += [
+            f"  path length    {_num(so['path_length_m'], '.2f')} m (successful episodes)",
+            f"  min distance to a human {so['min_distance_to_human_m']:.3f} m (mean over episodes)",
+            f"  personal space {100 * so['personal_space_frac']:.2f} % of steps closer than"
+            f" {metrics.PERSONAL_SPACE_M} m",
+            f"  mean |jerk|    {so['mean_abs_jerk']:.2f} m/s^3",
+            f"  min time to collision: median {_num(so['median_min_ttc_s'], '.2f')} s,"
+            f" {100 * so['ttc_below_1s_frac']:.1f} % of episodes below {metrics.TTC_ALERT_S:g} s",
+        ]
     return "\n".join(lines)
+
+
+def _num(x: float, fmt: str) -> str:
+    return "n/a" if math.isnan(x) else ("inf" if math.isinf(x) else format(x, fmt))
 
 
 def format_table(summaries: list[dict[str, Any]]) -> str:
@@ -125,7 +154,7 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
     head = (f"robot {s0['robot']} | scenario {s0['scenario']} | {s0['episodes']} test episodes"
             f" per crowd (seeds {s0['first_seed']}..{s0['first_seed'] + s0['episodes'] - 1})")
     cols = ["crowd", "success % [95% CI]", "collision %", "timeout %", "nav time s", "avg return",
-            "discomfort %"]
+            "discomfort %", "path m", "min dist m", "pers. space %", "|jerk|", "TTC<1s %"]
     rows = []
     for s in summaries:
         lo, hi = s["success_ci95"]
@@ -133,10 +162,18 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
         rows.append([s["humans"], f"{100 * s['success_rate']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]",
                      f"{100 * s['collision_rate']:.1f}", f"{100 * s['timeout_rate']:.1f}",
                      "n/a" if math.isnan(nav) else f"{nav:.2f}", f"{s['average_return']:.3f}",
-                     f"{100 * s['discomfort_frequency']:.2f}"])
+                     f"{100 * s['discomfort_frequency']:.2f}", *_social_cells(s.get("social"))])
     widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
     return "\n".join([head, fmt.format(*cols), *(fmt.format(*r) for r in rows)])
+
+
+def _social_cells(so: dict[str, Any] | None) -> list[str]:
+    if not so:
+        return ["–"] * 5
+    return [_num(so["path_length_m"], ".2f"), f"{so['min_distance_to_human_m']:.3f}",
+            f"{100 * so['personal_space_frac']:.2f}", f"{so['mean_abs_jerk']:.2f}",
+            f"{100 * so['ttc_below_1s_frac']:.1f}"]
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:

@@ -9,6 +9,25 @@
   timeout term);
 * discomfort: the fraction of steps on which the closest surface distance to a human during the
   step was below ``discomfort_dist_m`` (0.2 m), and the mean of that distance over those steps.
+
+Social-navigation metrics of Francis et al. (2023), per episode (:func:`social_metrics`, kept in
+each :class:`EpisodeRecord`) and aggregated by :func:`summarize`:
+
+* ``path_length_m`` — length of the robot's path (sum of its step displacements); aggregated over
+  successful episodes;
+* ``time_to_goal_s`` — the episode's time if it succeeded (else NaN); the aggregate is the
+  navigation time above;
+* ``min_distance_to_human_m`` — the smallest surface distance (centre distance minus both radii)
+  to any human during the episode, closest approach within each step included (negative: a
+  collision); aggregated as the mean over episodes;
+* ``personal_space_frac`` — fraction of the episode's steps on which that distance came below
+  ``PERSONAL_SPACE_M`` (0.45 m, the intimate zone), measured during the step;
+* ``mean_abs_jerk`` (m/s³) — mean norm of the robot's jerk, third finite difference of its
+  positions at the time step (the robot starts at rest: the velocity before the first step is 0);
+* ``min_ttc_s`` — the smallest time to collision with any human over the episode's states
+  (after each step; both moving on at their velocities of that step; 0 when overlapping, ``inf``
+  when never on a collision course); aggregated as the median over episodes (it is often ``inf``)
+  and the fraction of episodes with a time to collision below ``TTC_ALERT_S`` (1 s).
 """
 
 from __future__ import annotations
@@ -22,6 +41,10 @@ import numpy as np
 GAMMA_PER_SECOND = 0.9
 TIMEOUT_PENALTY = -0.25
 EVENTS = ("success", "collision", "timeout")
+PERSONAL_SPACE_M = 0.45
+TTC_ALERT_S = 1.0
+SOCIAL_KEYS = ("path_length_m", "time_to_goal_s", "min_distance_to_human_m",
+               "personal_space_frac", "mean_abs_jerk", "min_ttc_s")
 
 
 @dataclass
@@ -33,9 +56,61 @@ class EpisodeRecord:
     time_s: float
     rewards: list[float] = field(default_factory=list)
     min_distances_m: list[float] = field(default_factory=list)
+    social: dict[str, float] = field(default_factory=dict)
+    """:func:`social_metrics` of the episode (empty when not recorded)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def time_to_collision(rel_pos: np.ndarray, rel_vel: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
+    """Time until two discs at relative position ``rel_pos`` (..., 2) moving at relative velocity
+    ``rel_vel`` first touch (surface distance 0): ``0`` if they overlap now, ``inf`` if they never
+    will. Solves ``|p + v·τ| = R`` for the smallest ``τ ≥ 0``."""
+    p = np.asarray(rel_pos, dtype=np.float64)
+    v = np.asarray(rel_vel, dtype=np.float64)
+    R = np.asarray(radius_sum, dtype=np.float64)
+    a = (v * v).sum(-1)
+    b = 2.0 * (p * v).sum(-1)
+    c = (p * p).sum(-1) - R * R
+    disc = b * b - 4.0 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    hit = (a > 0) & (b < 0) & (disc >= 0)
+    return np.where(c <= 0, 0.0, np.where(hit, tau, np.inf))
+
+
+def social_metrics(robot_pos: np.ndarray, robot_vel: np.ndarray, human_pos: np.ndarray,
+                   human_vel: np.ndarray, radius_sum: np.ndarray, min_distances_m: Sequence[float],
+                   dt: float, event: str, time_s: float) -> dict[str, float]:
+    """The per-episode metrics of Francis et al. (module docstring) from the states before the
+    first step and after each step: ``robot_pos``/``robot_vel`` ``(T+1, 2)``,
+    ``human_pos``/``human_vel`` ``(T+1, n, 2)``, ``radius_sum`` ``(n,)`` (robot's + each
+    human's), and the closest surface distance to a human during each step (``T`` values)."""
+    rp = np.asarray(robot_pos, dtype=np.float64)
+    T = rp.shape[0] - 1
+    if T < 1:
+        raise ValueError("social_metrics needs at least one step")
+    d = np.asarray(min_distances_m, dtype=np.float64)
+    if d.shape != (T,):
+        raise ValueError(f"min_distances_m has {d.size} values for {T} steps")
+    path = float(np.hypot(*np.diff(rp, axis=0).T).sum())
+    # Velocities of the steps (finite differences), the rest state before the first one.
+    vel = np.vstack([np.zeros((1, 2)), np.diff(rp, axis=0) / dt])
+    jerk = np.diff(vel, n=2, axis=0) / (dt * dt)
+    hp = np.asarray(human_pos, dtype=np.float64)
+    if hp.shape[1]:
+        ttc = time_to_collision(hp - rp[:, None], np.asarray(human_vel) - np.asarray(robot_vel)[:, None],
+                                np.broadcast_to(radius_sum, hp.shape[:2]))
+        min_ttc = float(ttc[1:].min())
+    else:
+        min_ttc = math.inf
+    return {"path_length_m": path,
+            "time_to_goal_s": float(time_s) if event == "success" else math.nan,
+            "min_distance_to_human_m": float(d.min()),
+            "personal_space_frac": float((d < PERSONAL_SPACE_M).mean()),
+            "mean_abs_jerk": float(np.hypot(*jerk.T).mean()) if len(jerk) else 0.0,
+            "min_ttc_s": min_ttc}
 
 
 def discounted_returns(rewards: Sequence[float], gamma: float) -> np.ndarray:
@@ -98,4 +173,17 @@ def summarize(records: Sequence[EpisodeRecord], gamma_step: float,
     out["total_steps"] = int(dists.size)
     out["discomfort_frequency"] = float(close.mean()) if dists.size else math.nan
     out["discomfort_mean_min_distance_m"] = float(dists[close].mean()) if close.any() else math.nan
+    social = [r.social for r in records if r.social]
+    if social:
+        ok = [r.social for r in records if r.social and r.event == "success"]
+        ttc = np.array([x["min_ttc_s"] for x in social])
+        out["social"] = {
+            "episodes": len(social),
+            "path_length_m": float(np.mean([x["path_length_m"] for x in ok])) if ok else math.nan,
+            "min_distance_to_human_m": float(np.mean([x["min_distance_to_human_m"] for x in social])),
+            "personal_space_frac": float(np.mean([x["personal_space_frac"] for x in social])),
+            "mean_abs_jerk": float(np.mean([x["mean_abs_jerk"] for x in social])),
+            "median_min_ttc_s": float(np.median(ttc)),
+            "ttc_below_1s_frac": float((ttc < TTC_ALERT_S).mean()),
+        }
     return out
