@@ -331,6 +331,11 @@ def test_training_writes_checkpoints_that_load_and_resume_equals_an_unbroken_run
     assert a["update"] == b["update"] == 3
     for k in a["actor"]:
         assert torch.equal(a["actor"][k], b["actor"][k]), k
+    from crowdnav_mz.plot import draw, load_curves
+
+    kind, curves = load_curves([tmp_path / "a", tmp_path / "b"])
+    assert kind == "crowd" and [len(c[1]) for c in curves[0]["panels"]] == [2, 2, 2, 3]
+    assert draw(kind, curves).shape[2] == 3
     rows = (tmp_path / "b" / "train.csv").read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3"]
     assert a["scenario"] == "simple,doorway"
