@@ -10,6 +10,8 @@ jerk and minimum time to collision (:func:`crowdnav_mz.metrics.social_metrics`).
 also writes them, with the per-episode records (each with its social metrics) when
 ``--per-episode`` is given.
 
+``--workers N`` runs blocks of episodes in N spawned processes with identical results.
+
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
@@ -51,58 +53,114 @@ def make_robot(name: str, **params: Any):
 
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
                  first_seed: int = 0, split: str = "test", progress: bool = True,
-                 **overrides: Any) -> list[metrics.EpisodeRecord]:
-    """Run ``episodes`` episodes of ``robot`` and return their records."""
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+                 workers: int = 1, **overrides: Any) -> list[metrics.EpisodeRecord]:
+    """Run ``episodes`` episodes of ``robot`` (seeds ``first_seed …``) and return their records.
+
+    ``workers > 1`` runs blocks of episodes in that many processes (spawned; the robot and the
+    crowd model are pickled to them, one torch thread each). Every episode depends only on its
+    seed, so the records are the same, in the same order, whatever the number of workers (tested).
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    seeds = list(range(first_seed, first_seed + episodes))
+    name = load_scenario(scenario, **overrides).name
+    bar = _progress(episodes, progress, f"eval {name}")
+    counts = {e: 0 for e in metrics.EVENTS}
+    records: list[metrics.EpisodeRecord] = []
+
+    def done(recs: list[metrics.EpisodeRecord]) -> None:
+        records.extend(recs)
+        for r in recs:
+            counts[r.event] += 1
+        if bar is not None:
+            bar.update(len(recs))
+            bar.set_postfix(success=f"{counts['success'] / len(records):.3f}",
+                            collision=f"{counts['collision'] / len(records):.3f}")
+
+    try:
+        if workers == 1:
+            env = _episode_env(robot, scenario, humans, split, overrides)
+            try:
+                for seed in seeds:
+                    done([_run_episode(env, robot, seed)])
+            finally:
+                env.close()
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            if getattr(robot, "compiled", False) or getattr(getattr(robot, "learner", None),
+                                                            "compiled", False):
+                raise ValueError("a compiled robot cannot be sent to worker processes; evaluate"
+                                 " it without --compile, or with --workers 1")
+            size = max(1, min(25, -(-episodes // (4 * workers))))
+            blocks = [seeds[k:k + size] for k in range(0, episodes, size)]
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, b)
+                           for b in blocks]
+                for f in futures:                      # in seed order
+                    done(f.result())
+    finally:
+        if bar is not None:
+            bar.close()
+    return records
+
+
+def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict) -> RobotEnv:
+    overrides = dict(overrides)
     kinematics = getattr(robot, "kinematics", None)
     if kinematics is not None:
         overrides.setdefault("robot__kinematics", kinematics)
     env = RobotEnv(scenario, humans=humans, split=split, **overrides)
     if hasattr(robot, "bind"):
         robot.bind(env.env)
-    records = []
-    bar = _progress(episodes, progress, f"eval {env.scenario.name}")
-    counts = {e: 0 for e in metrics.EVENTS}
-    for k in range(episodes):
-        seed = first_seed + k
-        obs, info = env.reset(seed=seed)
-        robot.reset(seed)
-        rewards, dmins = [], []
-        world = env.env.world
-        pos, vel = [world.position.copy()], [world.velocity.copy()]
-        while True:
-            obs, reward, terminated, truncated, info = env.step(robot.act(obs))
-            rewards.append(float(reward))
-            dmins.append(float(info["min_distance_m"]))
-            pos.append(world.position.copy())
-            vel.append(world.velocity.copy())
-            if terminated or truncated:
-                break
-        P, V = np.array(pos), np.array(vel)
-        social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:],
-                                        world.radius[0] + world.radius[1:], dmins,
-                                        env.env.dt, info["event"], info["time_s"])
-        records.append(metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
-                                             rewards=rewards, min_distances_m=dmins,
-                                             social=social))
-        counts[info["event"]] += 1
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(success=f"{counts['success'] / (k + 1):.3f}",
-                            collision=f"{counts['collision'] / (k + 1):.3f}")
-    if bar is not None:
-        bar.close()
-    env.close()
-    return records
+    return env
+
+
+def _run_episode(env: RobotEnv, robot: Any, seed: int) -> metrics.EpisodeRecord:
+    obs, info = env.reset(seed=seed)
+    robot.reset(seed)
+    rewards, dmins = [], []
+    world = env.env.world
+    pos, vel = [world.position.copy()], [world.velocity.copy()]
+    while True:
+        obs, reward, terminated, truncated, info = env.step(robot.act(obs))
+        rewards.append(float(reward))
+        dmins.append(float(info["min_distance_m"]))
+        pos.append(world.position.copy())
+        vel.append(world.velocity.copy())
+        if terminated or truncated:
+            break
+    P, V = np.array(pos), np.array(vel)
+    social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:],
+                                    world.radius[0] + world.radius[1:], dmins,
+                                    env.env.dt, info["event"], info["time_s"])
+    return metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
+                                 rewards=rewards, min_distances_m=dmins, social=social)
+
+
+def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
+               seeds: list[int]) -> list[metrics.EpisodeRecord]:
+    """Worker side of :func:`run_episodes`: one block of seeds, one torch thread."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    env = _episode_env(robot, scenario, humans, split, overrides)
+    try:
+        return [_run_episode(env, robot, seed) for seed in seeds]
+    finally:
+        env.close()
 
 
 def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
-             first_seed: int = 0, progress: bool = True, **overrides: Any) -> dict[str, Any]:
+             first_seed: int = 0, progress: bool = True, workers: int = 1,
+             **overrides: Any) -> dict[str, Any]:
     """Run the episodes and summarise them (SPEC section 6)."""
     t0 = time.perf_counter()
     records = run_episodes(robot, scenario, humans, episodes, first_seed, progress=progress,
-                           **overrides)
+                           workers=workers, **overrides)
     s = load_scenario(scenario, **overrides)
     summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
                                 s.reward.discomfort_dist_m)
@@ -234,8 +292,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads of a trained robot (default 1: a decision is a batch of"
                         " one, and more threads only wait on each other)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes that run blocks of episodes (same results for any number)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error(f"--workers must be a positive integer, got {args.workers}")
+    if args.compile and args.workers > 1:
+        p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
     if args.compile and not args.checkpoint:
@@ -263,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
             crowds = [Learned(checkpoint=args.humans_checkpoint) if c == "learned" else c
                       for c in crowds]
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
-                            progress=not args.no_progress) for c in crowds]
+                            progress=not args.no_progress, workers=args.workers) for c in crowds]
     except (ValueError, KeyError, FileNotFoundError) as exc:
         p.error(str(exc))
     if len(results) == 1:
