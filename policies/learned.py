@@ -1,10 +1,11 @@
 """Learned humans: a small policy network acting from the human observation.
 
 ``Learned()`` (``--humans learned``) loads the crowd model shipped with the suite, trained on
-``complex``, ``corridor`` and ``doorway`` together by ``python -m crowdnav_mz.train_humans``; ``Learned(checkpoint=PATH)`` loads another
-one (a ``best.pt`` or ``last.pt`` of a ``train_humans`` run). One network drives every human
-(parameter sharing); it sees only that human's observation (:mod:`crowdnav_mz.policies.base`), so
-it drives crowds of any size.
+``complex``, ``corridor`` and ``doorway`` together by ``python -m crowdnav_mz.train_humans``;
+``Learned(checkpoint=PATH)`` loads another one (a ``best.pt`` or ``last.pt`` of a
+``train_humans`` run). One network drives every human (parameter sharing); it sees only that
+human's observation (:mod:`crowdnav_mz.policies.base`) and the walls of the scenario it is bound
+to, so it drives crowds of any size.
 
 Features (:func:`features`), in each human's *goal frame* (x axis from the human towards its goal,
 y axis 90° to its left), so a policy is the same whichever way the scene is turned:
@@ -24,8 +25,10 @@ isotropic Gaussian over a velocity in the goal frame in units of ``v_pref`` (one
 standard deviation), the critic a value. ``act`` takes the mean, turns it into the world frame,
 shortens it to length 1 if longer and multiplies by ``v_pref``: a velocity in m/s.
 
-Inference runs in numpy (the same arithmetic as the torch module, tested to agree): a crowd step
-of 10 humans costs tens of microseconds instead of torch's per-call overhead.
+Inference runs in numpy, the features in one numba loop (the same arithmetic as the torch
+module, tested to agree): about 60 / 120 / 250 µs per crowd step at 5 / 10 / 20 humans on this
+machine (``python benchmarks/env_throughput.py --crowds learned``), most of it the 64×64
+neighbour layer over every pair.
 """
 
 from __future__ import annotations
