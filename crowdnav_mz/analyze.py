@@ -1,0 +1,236 @@
+"""Does the hyperbolic radius track how hard the situation is?
+``python -m crowdnav_mz.analyze radius --checkpoint PATH --episodes N``.
+
+For every step of ``N`` test episodes of a trained robot, the radius of its hyperbolic
+embedding — the geodesic distance ``d(0, z) = 2/√c · artanh(√c |z|)`` of the HyperPlanner head's
+point ``z`` from the origin of the Poincaré ball (for a Euclidean head: ``|z|``) — and the
+attention it pays to others: ``1 −`` the weight of its own node in the robot's row of the first
+graph-attention layer. The paper reports a correlation of about −0.55 between the two (more
+attention to the crowd, closer to the origin: less certain).
+
+Printed (and written with ``--json``): Pearson's r with a 95 % Fisher-z interval, Spearman's ρ
+(Pearson on average ranks) with a Fisher-z interval using the Bonett–Wright standard error
+``√((1 + ρ²/2)/(n − 3))``, and for both a 95 % bootstrap interval that resamples whole episodes
+(steps of one episode are not independent, so the Fisher intervals are optimistic). ``--out``
+writes a scatter plot (PNG) with the states of smallest, median and largest radius marked and
+labelled (episode seed, time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+Z95 = 1.959963984540054
+
+
+def rankdata(x: np.ndarray) -> np.ndarray:
+    """Ranks ``1 … n`` with ties given their average rank."""
+    x = np.asarray(x, dtype=np.float64)
+    order = np.argsort(x, kind="mergesort")
+    ranks = np.empty(len(x))
+    sx = x[order]
+    i = 0
+    while i < len(x):
+        j = i
+        while j + 1 < len(x) and sx[j + 1] == sx[i]:
+            j += 1
+        ranks[order[i:j + 1]] = (i + j) / 2 + 1
+        i = j + 1
+    return ranks
+
+
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if len(x) != len(y) or len(x) < 3:
+        raise ValueError(f"need two samples of the same length >= 3, got {len(x)} and {len(y)}")
+    dx, dy = x - x.mean(), y - y.mean()
+    den = math.sqrt(float((dx * dx).sum() * (dy * dy).sum()))
+    if den == 0.0:
+        return math.nan
+    return float((dx * dy).sum() / den)
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    return pearson(rankdata(x), rankdata(y))
+
+
+def fisher_interval(r: float, n: int, se: float | None = None) -> tuple[float, float]:
+    """95 % interval of a correlation through Fisher's z (standard error ``1/√(n − 3)`` unless
+    given)."""
+    if n <= 3 or not math.isfinite(r):
+        return (math.nan, math.nan)
+    r = min(max(r, -0.9999999), 0.9999999)
+    z = math.atanh(r)
+    se = 1.0 / math.sqrt(n - 3) if se is None else se
+    return (math.tanh(z - Z95 * se), math.tanh(z + Z95 * se))
+
+
+def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
+                 n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
+    """Pearson and Spearman with Fisher-z and (with ``groups``) group-bootstrap intervals."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    n = len(x)
+    r, rho = pearson(x, y), spearman(x, y)
+    out: dict[str, Any] = {
+        "n": n, "pearson": r, "pearson_ci95": list(fisher_interval(r, n)),
+        "spearman": rho,
+        "spearman_ci95": list(fisher_interval(rho, n, math.sqrt((1 + rho * rho / 2) / (n - 3))
+                                              if n > 3 and math.isfinite(rho) else None)),
+    }
+    if groups is not None:
+        groups = np.asarray(groups)
+        ids = np.unique(groups)
+        members = [np.flatnonzero(groups == g) for g in ids]
+        rng = np.random.default_rng(seed)
+        boot_r, boot_rho = [], []
+        for _ in range(n_boot):
+            idx = np.concatenate([members[k] for k in rng.integers(len(ids), size=len(ids))])
+            boot_r.append(pearson(x[idx], y[idx]))
+            boot_rho.append(spearman(x[idx], y[idx]))
+        out["groups"] = len(ids)
+        out["pearson_bootstrap_ci95"] = [float(np.nanpercentile(boot_r, 2.5)),
+                                         float(np.nanpercentile(boot_r, 97.5))]
+        out["spearman_bootstrap_ci95"] = [float(np.nanpercentile(boot_rho, 2.5)),
+                                          float(np.nanpercentile(boot_rho, 97.5))]
+    return out
+
+
+def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
+                   first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
+    """Per step of each episode: ``radius``, ``attention_to_others``, ``seed``, ``time_s``."""
+    import torch
+
+    from crowdnav_mz.agents import hyperbolic as hyp
+    from crowdnav_mz.agents.networks import HyperPlannerHead
+    from crowdnav_mz.wrappers import RobotEnv
+
+    q = robot.learner.q
+    hyperbolic = isinstance(q.head, HyperPlannerHead)
+    env = RobotEnv(scenario, humans=humans, split=split, robot__kinematics="unicycle")
+    robot.bind(env.env)
+    rows: dict[str, list[float]] = {"radius": [], "attention_to_others": [], "seed": [],
+                                    "time_s": []}
+    try:
+        for k in range(episodes):
+            seed = first_seed + k
+            obs, _ = env.reset(seed=seed)
+            robot.reset(seed)
+            t = 0.0
+            while True:
+                with torch.no_grad():
+                    x = torch.as_tensor(obs[None], dtype=torch.float32)
+                    s = q.encoder.embed(x)
+                    own = float(q.encoder.last_attention[0, 0])
+                    z = q.head.embed(s)
+                    if hyperbolic:
+                        radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
+                    else:
+                        radius = float(torch.linalg.vector_norm(z[0]))
+                rows["radius"].append(radius)
+                rows["attention_to_others"].append(1.0 - own)
+                rows["seed"].append(seed)
+                rows["time_s"].append(t)
+                obs, _, term, trunc, info = env.step(robot.act(obs))
+                t = info["time_s"]
+                if term or trunc:
+                    break
+    finally:
+        env.close()
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def scatter_png(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], path: str,
+                title: str) -> None:
+    """A scatter plot of ``y`` (radius) against ``x`` (attention to others); ``labels`` marks
+    points ``(index, text)``."""
+    from PIL import Image, ImageDraw
+
+    from crowdnav_mz.plot import write_png
+    from crowdnav_mz.rendering import _font
+
+    W, H, L, R, T, B = 640, 480, 70, 20, 36, 50
+    img = Image.new("RGB", (W, H), (255, 255, 255))
+    d = ImageDraw.Draw(img)
+    font = _font(12)
+    x_lo, x_hi = float(np.min(x)), float(np.max(x))
+    y_lo, y_hi = float(np.min(y)), float(np.max(y))
+    x_hi = x_hi if x_hi > x_lo else x_lo + 1.0
+    y_hi = y_hi if y_hi > y_lo else y_lo + 1.0
+
+    def px(a, b):
+        return (L + (a - x_lo) / (x_hi - x_lo) * (W - L - R), H - B - (b - y_lo) / (y_hi - y_lo) * (H - T - B))
+
+    d.rectangle([L, T, W - R, H - B], outline=(0, 0, 0))
+    d.text((L, 10), f"hyperbolic radius (y) against attention to others (x): {title}",
+           fill=(0, 0, 0), font=font)
+    d.text((W // 2 - 70, H - 22), "attention to others", fill=(0, 0, 0), font=font)
+    for v in np.linspace(x_lo, x_hi, 5):
+        X, _ = px(v, y_lo)
+        d.text((X - 12, H - B + 6), f"{v:.2f}", fill=(0, 0, 0), font=font)
+    for v in np.linspace(y_lo, y_hi, 5):
+        _, Y = px(x_lo, v)
+        d.text((8, Y - 7), f"{v:.3g}", fill=(0, 0, 0), font=font)
+    for a, b in zip(x, y):
+        X, Y = px(a, b)
+        d.ellipse([X - 1.5, Y - 1.5, X + 1.5, Y + 1.5], fill=(31, 119, 180))
+    for i, text in labels:
+        X, Y = px(x[i], y[i])
+        d.ellipse([X - 5, Y - 5, X + 5, Y + 5], outline=(214, 39, 40), width=2)
+        d.text((X + 8, Y - 6), text, fill=(214, 39, 40), font=font)
+    write_png(np.asarray(img), path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.analyze", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("radius", help="hyperbolic radius against attention to others")
+    r.add_argument("--checkpoint", required=True, help="a trained robot (best.pt / last.pt)")
+    r.add_argument("--scenario", default="complex")
+    r.add_argument("--humans", default=None, help="crowd model (default: the scenario's)")
+    r.add_argument("--episodes", type=int, default=100)
+    r.add_argument("--first-seed", type=int, default=0)
+    r.add_argument("--out", default=None, help="scatter plot PNG")
+    r.add_argument("--json", default=None, help="write the correlations (and samples) as JSON")
+    a = p.parse_args(argv)
+    if a.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {a.episodes}")
+    try:
+        import torch
+
+        from crowdnav_mz.agents.d3qn import D3QNRobot
+
+        torch.set_num_threads(1)
+        robot = D3QNRobot.from_checkpoint(a.checkpoint)
+        data = radius_samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
+        stats = correlations(data["attention_to_others"], data["radius"], data["seed"])
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    stats.update(checkpoint=a.checkpoint, scenario=a.scenario, episodes=a.episodes)
+    print(f"{stats['n']} steps of {a.episodes} episodes: Pearson r = {stats['pearson']:.3f}"
+          f" [{stats['pearson_ci95'][0]:.3f}, {stats['pearson_ci95'][1]:.3f}]"
+          f" (episode bootstrap [{stats['pearson_bootstrap_ci95'][0]:.3f},"
+          f" {stats['pearson_bootstrap_ci95'][1]:.3f}]), Spearman rho = {stats['spearman']:.3f}"
+          f" [{stats['spearman_ci95'][0]:.3f}, {stats['spearman_ci95'][1]:.3f}]"
+          f" (bootstrap [{stats['spearman_bootstrap_ci95'][0]:.3f},"
+          f" {stats['spearman_bootstrap_ci95'][1]:.3f}]); paper: about -0.55")
+    if a.out:
+        order = np.argsort(data["radius"])
+        picks = [int(order[0]), int(order[len(order) // 2]), int(order[-1])]
+        labels = [(i, f"seed {int(data['seed'][i])}, t={data['time_s'][i]:.2f} s") for i in picks]
+        scatter_png(data["attention_to_others"], data["radius"], labels, a.out,
+                    f"r = {stats['pearson']:.2f}, rho = {stats['spearman']:.2f} ({stats['n']} steps)")
+        print(f"wrote {a.out}", file=sys.stderr)
+    if a.json:
+        from crowdnav_mz.evaluate import write_json_atomic
+
+        write_json_atomic(a.json, {**stats, "samples": {k: v.tolist() for k, v in data.items()}})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
