@@ -1,0 +1,164 @@
+"""Draw an episode of a trained robot:
+``python -m crowdnav_mz.render --checkpoint PATH --scenario S --seed K --out FILE.gif|.mp4``.
+
+Each frame shows the robot (gold, with its heading), its goal (red star), the humans coloured by
+the robot's attention to them *relative to its attention to itself* (grey: none; red: as much as
+it pays itself, or more) — the robot's row of the first graph-attention layer — their last
+positions as fading trails, the walls, and in a panel the hyperbolic radius of the robot's
+embedding (:mod:`crowdnav_mz.analyze`) over the whole episode with the current step marked: the
+paper's first figure, for any episode. The episode is a test-split episode (``--seed``), crowd
+``--humans`` (default: the scenario's).
+
+``.gif`` is written with Pillow; ``.mp4`` needs an ``ffmpeg`` executable on ``PATH`` (frames are
+piped to it; H.264, yuv420p) and says so if there is none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TRAIL_STEPS = 8
+LOW, HIGH = np.array([0.82, 0.82, 0.82]), np.array([0.85, 0.1, 0.1])
+
+
+def attention_colors(weights: np.ndarray) -> np.ndarray:
+    """RGB ``(n, 3)`` in ``[0, 1]`` for the humans from the robot's attention row ``(1 + n,)``
+    (entry 0: itself): ``min(1, a_i / a_0)`` blends grey into red."""
+    w = np.asarray(weights, dtype=np.float64)
+    rel = np.clip(w[1:] / max(float(w[0]), 1e-12), 0.0, 1.0)
+    return LOW + rel[:, None] * (HIGH - LOW)
+
+
+def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: int = 0,
+                   split: str = "test") -> dict[str, Any]:
+    """Run one episode and keep what the frames need, per step (initial state included)."""
+    import torch
+
+    from crowdnav_mz.agents import hyperbolic as hyp
+    from crowdnav_mz.agents.networks import HyperPlannerHead
+    from crowdnav_mz.wrappers import RobotEnv
+
+    q = robot.learner.q
+    hyperbolic = isinstance(q.head, HyperPlannerHead)
+    env = RobotEnv(scenario, humans=humans, split=split, robot__kinematics="unicycle")
+    robot.bind(env.env)
+    obs, _ = env.reset(seed=seed)
+    robot.reset(seed)
+    w = env.env.world
+    steps: list[dict[str, Any]] = []
+    event = "running"
+    try:
+        while True:
+            with torch.no_grad():
+                x = torch.as_tensor(obs[None], dtype=torch.float32)
+                z = q.head.embed(q.encoder.embed(x))
+                att = q.encoder.last_attention[0].numpy().copy()
+                radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0]) if hyperbolic \
+                    else float(torch.linalg.vector_norm(z[0]))
+            steps.append({"positions": w.position.copy(), "heading": float(w.heading[0]),
+                          "human_goals": env.env.human_goals.copy(), "attention": att,
+                          "radius": radius, "time_s": env.env.step_count * env.env.dt})
+            if event != "running":
+                break
+            obs, _, term, trunc, info = env.step(robot.act(obs))
+            if term or trunc:
+                event = info["event"]
+    finally:
+        env.close()
+    return {"steps": steps, "event": event, "radii": w.radius.copy(),
+            "robot_goal": env.env.robot_goal.copy(), "obstacles": list(w.obstacles),
+            "scenario": env.scenario, "hyperbolic": hyperbolic}
+
+
+def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
+    """One frame per recorded step."""
+    from crowdnav_mz.env import _extent
+    from crowdnav_mz.rendering import draw_frame
+
+    steps = ep["steps"]
+    radius = np.array([s["radius"] for s in steps])
+    pos = np.array([s["positions"] for s in steps])
+    out = []
+    for k, s in enumerate(steps):
+        trail = pos[max(0, k - TRAIL_STEPS):k + 1]
+        last = k == len(steps) - 1
+        out.append(draw_frame(
+            positions=s["positions"], radii=ep["radii"], robot_index=0, robot_heading=s["heading"],
+            robot_goal=ep["robot_goal"],
+            human_goals=np.vstack([ep["robot_goal"][None], s["human_goals"]]),
+            trails=trail if len(trail) > 1 else None,
+            colors=np.vstack([[0.0, 0.0, 0.0], attention_colors(s["attention"])]),
+            obstacles=ep["obstacles"], extent_m=_extent(ep["scenario"]),
+            text=(f"{ep['scenario'].name}  {label}  t = {s['time_s']:.2f} s",
+                  f"self-attention {s['attention'][0]:.2f}" + (f"   {ep['event']}" if last else "")),
+            inset={"values": radius, "current": k,
+                   "label": "hyperbolic radius" if ep["hyperbolic"] else "embedding norm"}))
+    return out
+
+
+def write_mp4(images: list[np.ndarray], path: str | os.PathLike, fps: float = 4) -> None:
+    """Pipe frames to ``ffmpeg`` (H.264); a clear error when it is not installed."""
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise ValueError("writing .mp4 needs an ffmpeg executable on PATH (none found); write a"
+                         " .gif instead, or install ffmpeg")
+    h, w = images[0].shape[:2]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.mp4")
+    cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
+           "-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
+           "-pix_fmt", "yuv420p", str(tmp)]
+    proc = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(f).tobytes() for f in images),
+                          capture_output=True)
+    if proc.returncode != 0:
+        if tmp.exists():
+            tmp.unlink()
+        raise ValueError(f"ffmpeg failed: {proc.stderr.decode(errors='replace')[-500:]}")
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.render", description=__doc__.split("\n")[0])
+    p.add_argument("--checkpoint", required=True, help="a trained robot (best.pt / last.pt)")
+    p.add_argument("--scenario", default="complex")
+    p.add_argument("--humans", default=None, help="crowd model (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="test-split episode seed")
+    p.add_argument("--out", required=True, help="FILE.gif or FILE.mp4")
+    p.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4: real time)")
+    a = p.parse_args(argv)
+    suffix = Path(a.out).suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        p.error(f"--out must end in .gif or .mp4, got {a.out!r}")
+    if a.seed < 0:
+        p.error(f"--seed must be >= 0, got {a.seed}")
+    try:
+        import torch
+
+        from crowdnav_mz.agents.d3qn import D3QNRobot
+        from crowdnav_mz.rendering import write_gif
+
+        torch.set_num_threads(1)
+        robot = D3QNRobot.from_checkpoint(a.checkpoint)
+        ep = record_episode(robot, a.scenario, a.humans, a.seed)
+        images = frames(ep, f"seed {a.seed}")
+        if suffix == ".gif":
+            write_gif(images, a.out, fps=a.fps)
+        else:
+            write_mp4(images, a.out, fps=a.fps)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    print(f"wrote {a.out}: {len(images)} frames, {ep['event']}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

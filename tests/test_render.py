@@ -1,0 +1,52 @@
+"""python -m crowdnav_mz.render: attention colours, frames, files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from crowdnav_mz.render import HIGH, LOW, attention_colors, frames, main, record_episode, write_mp4
+
+
+def _checkpoint(tmp_path):
+    from crowdnav_mz.agents.checkpoint import save_checkpoint
+    from crowdnav_mz.agents.d3qn import D3QNLearner
+    from crowdnav_mz.agents.networks import ModelConfig
+    from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
+
+    path = tmp_path / "robot.pt"
+    save_checkpoint(path, D3QNLearner(ModelConfig(), time_step_s=0.25), label="hyp2nav",
+                    scenario=_scenario_to_dict(load_scenario("simple")), episode=0)
+    return path
+
+
+def test_attention_colours_relative_to_self():
+    c = attention_colors(np.array([0.4, 0.0, 0.2, 0.4, 0.8]))
+    assert np.allclose(c[0], LOW) and np.allclose(c[2], HIGH) and np.allclose(c[3], HIGH)
+    assert np.allclose(c[1], LOW + 0.5 * (HIGH - LOW))
+
+
+def test_frames_and_a_written_gif(tmp_path):
+    from crowdnav_mz.agents.d3qn import D3QNRobot
+
+    robot = D3QNRobot.from_checkpoint(_checkpoint(tmp_path))
+    ep = record_episode(robot, "simple", seed=1)
+    imgs = frames(ep)
+    assert len(imgs) == len(ep["steps"]) >= 2
+    assert all(f.shape == (600, 600, 3) and f.dtype == np.uint8 for f in imgs)
+    assert all(0.0 <= s["attention"].min() and abs(s["attention"].sum() - 1) < 1e-5
+               for s in ep["steps"])
+    out = tmp_path / "ep.gif"
+    assert main(["--checkpoint", str(_checkpoint(tmp_path)), "--scenario", "simple", "--seed", "1",
+                 "--out", str(out)]) == 0
+    assert Image.open(out).n_frames >= 2
+
+
+def test_render_errors(tmp_path, monkeypatch, capsys):
+    with pytest.raises(SystemExit):
+        main(["--checkpoint", "x.pt", "--out", str(tmp_path / "a.avi")])
+    assert ".gif or .mp4" in capsys.readouterr().err
+    monkeypatch.setenv("PATH", str(tmp_path))                  # no ffmpeg there
+    with pytest.raises(ValueError, match="ffmpeg"):
+        write_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
