@@ -100,17 +100,31 @@ def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
     return out
 
 
-def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
-                   first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
-    """Per step of each episode: ``radius``, ``attention_to_others``, ``seed``, ``time_s``."""
+def radius_and_attention(q, obs: np.ndarray) -> tuple[float, np.ndarray]:
+    """For one robot observation: the radius of the head's embedding (geodesic ``d(0, z)`` for
+    the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
+    attention layer ``(1 + n,)`` (entry 0: itself)."""
     import torch
 
     from crowdnav_mz.agents import hyperbolic as hyp
     from crowdnav_mz.agents.networks import HyperPlannerHead
+
+    with torch.no_grad():
+        z = q.head.embed(q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32)))
+        att = q.encoder.last_attention[0].numpy().copy()
+        if isinstance(q.head, HyperPlannerHead):
+            radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
+        else:
+            radius = float(torch.linalg.vector_norm(z[0]))
+    return radius, att
+
+
+def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
+                   first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
+    """Per step of each episode: ``radius``, ``attention_to_others``, ``seed``, ``time_s``."""
     from crowdnav_mz.wrappers import RobotEnv
 
     q = robot.learner.q
-    hyperbolic = isinstance(q.head, HyperPlannerHead)
     env = RobotEnv(scenario, humans=humans, split=split, robot__kinematics="unicycle")
     robot.bind(env.env)
     rows: dict[str, list[float]] = {"radius": [], "attention_to_others": [], "seed": [],
@@ -122,17 +136,9 @@ def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episode
             robot.reset(seed)
             t = 0.0
             while True:
-                with torch.no_grad():
-                    x = torch.as_tensor(obs[None], dtype=torch.float32)
-                    s = q.encoder.embed(x)
-                    own = float(q.encoder.last_attention[0, 0])
-                    z = q.head.embed(s)
-                    if hyperbolic:
-                        radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
-                    else:
-                        radius = float(torch.linalg.vector_norm(z[0]))
+                radius, att = radius_and_attention(q, obs)
                 rows["radius"].append(radius)
-                rows["attention_to_others"].append(1.0 - own)
+                rows["attention_to_others"].append(1.0 - float(att[0]))
                 rows["seed"].append(seed)
                 rows["time_s"].append(t)
                 obs, _, term, trunc, info = env.step(robot.act(obs))

@@ -40,10 +40,8 @@ def attention_colors(weights: np.ndarray) -> np.ndarray:
 def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: int = 0,
                    split: str = "test") -> dict[str, Any]:
     """Run one episode and keep what the frames need, per step (initial state included)."""
-    import torch
-
-    from crowdnav_mz.agents import hyperbolic as hyp
     from crowdnav_mz.agents.networks import HyperPlannerHead
+    from crowdnav_mz.analyze import radius_and_attention
     from crowdnav_mz.wrappers import RobotEnv
 
     q = robot.learner.q
@@ -57,12 +55,7 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
     event = "running"
     try:
         while True:
-            with torch.no_grad():
-                x = torch.as_tensor(obs[None], dtype=torch.float32)
-                z = q.head.embed(q.encoder.embed(x))
-                att = q.encoder.last_attention[0].numpy().copy()
-                radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0]) if hyperbolic \
-                    else float(torch.linalg.vector_norm(z[0]))
+            radius, att = radius_and_attention(q, obs)
             steps.append({"positions": w.position.copy(), "heading": float(w.heading[0]),
                           "human_goals": env.env.human_goals.copy(), "attention": att,
                           "radius": radius, "time_s": env.env.step_count * env.env.dt})
