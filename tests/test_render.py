@@ -50,3 +50,16 @@ def test_render_errors(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PATH", str(tmp_path))                  # no ffmpeg there
     with pytest.raises(ValueError, match="ffmpeg"):
         write_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")
+
+
+@pytest.mark.skipif(__import__("shutil").which("ffmpeg") is None, reason="ffmpeg is not installed")
+def test_mp4_through_ffmpeg(tmp_path):
+    import subprocess
+
+    imgs = [np.full((60, 80, 3), 40 * k, np.uint8) for k in range(5)]
+    out = tmp_path / "clip.mp4"
+    write_mp4(imgs, out, fps=4)
+    probe = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-show_entries",
+                            "stream=codec_name,width,height,nb_read_frames", "-of", "csv=p=0",
+                            str(out)], capture_output=True, text=True)
+    assert probe.stdout.strip() == "h264,80,60,5"
