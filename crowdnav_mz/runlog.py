@@ -50,7 +50,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
-__all__ = ["TensorBoardWriter", "read_events", "CSVLogger", "truncate_csv_after", "crc32c"]
+__all__ = ["TensorBoardWriter", "read_events", "CSVLogger", "truncate_csv_after", "crc32c",
+           "prepare_run_dir", "check_resume_options"]
 
 FILE_VERSION = "brain.Event:2"
 CRC32C_POLY_REFLECTED = 0x82F63B78
@@ -524,3 +525,31 @@ def truncate_csv_after(path: str | os.PathLike, column: str, last_value: float) 
     except BaseException:
         Path(temp_name).unlink(missing_ok=True)
         raise
+
+
+# --- run directories -------------------------------------------------------------------------
+
+
+def prepare_run_dir(out: str | os.PathLike, resume: bool) -> Path:
+    """Create a training run's output directory; a non-empty one without ``resume`` is an error
+    (``FileExistsError``), so that a new run never mixes its files with an old one's."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise FileExistsError(f"output directory {str(out)!r} is not empty; pass --resume to continue"
+                              " the run in it, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def check_resume_options(saved: Mapping[str, Any], current: Mapping[str, Any], out: Path,
+                         options_key: str | None = None, fallback: str = "other settings") -> None:
+    """``ValueError`` naming the options in which a run being resumed (its saved configuration)
+    differs from how it is started now; with ``options_key`` the options are
+    ``config[options_key]``, and ``fallback`` names the rest of the configuration when only that
+    differs."""
+    if saved == current:
+        return
+    a, b = (saved.get(options_key, {}), current.get(options_key, {})) if options_key else (saved, current)
+    diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+    raise ValueError(f"--resume: the run in {str(out)!r} was started with different options"
+                     f" ({', '.join(diff) or fallback}); use the same ones")

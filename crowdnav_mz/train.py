@@ -108,7 +108,8 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
     from crowdnav_mz.evaluate import _progress, run_episodes
     from crowdnav_mz.metrics import summarize, step_discount
-    from crowdnav_mz.runlog import CSVLogger, TensorBoardWriter, truncate_csv_after
+    from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
+                                    prepare_run_dir, truncate_csv_after)
     from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
     from crowdnav_mz.wrappers import RobotEnv
 
@@ -127,10 +128,7 @@ def train(o: Options) -> dict[str, Any]:
     run_config = {"options": {k: v for k, v in asdict(o).items()
                               if k not in ("resume", "episodes", "progress", "out", "compile")},
                   "model": mc.to_dict(), "train": asdict(tc)}
-    if out.exists() and any(out.iterdir()) and not o.resume:
-        raise FileExistsError(f"output directory {str(out)!r} is not empty; pass --resume to continue"
-                              " the run in it, or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_run_dir(out, o.resume)
 
     torch.manual_seed(o.seed)
     learner = D3QNLearner(mc, tc, time_step_s=scenario.time_step_s, v_pref=scenario.robot.v_pref_mps,
@@ -145,11 +143,7 @@ def train(o: Options) -> dict[str, Any]:
     wall_before = 0.0
     if o.resume and resume_path.exists():
         st = torch.load(resume_path, map_location="cpu", weights_only=False)
-        if st["run_config"] != run_config:
-            diff = [k for k in set(st["run_config"]["options"]) | set(run_config["options"])
-                    if st["run_config"]["options"].get(k) != run_config["options"].get(k)]
-            raise ValueError(f"--resume: the run in {str(out)!r} was started with different options"
-                             f" ({', '.join(sorted(diff)) or 'model/train config'}); use the same ones")
+        check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])
         rng.bit_generator.state = st["rng"]

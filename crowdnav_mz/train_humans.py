@@ -322,7 +322,8 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.evaluate import _progress
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
-    from crowdnav_mz.runlog import CSVLogger, TensorBoardWriter, truncate_csv_after
+    from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
+                                    prepare_run_dir, truncate_csv_after)
     from crowdnav_mz.scenario import load_scenario
 
     _check(o)
@@ -333,21 +334,14 @@ def train(o: Options) -> dict[str, Any]:
     resume_path = out / "resume.pt"
     run_config = {k: v for k, v in asdict(o).items()
                   if k not in ("resume", "updates", "progress", "out", "num_cpus")}
-    if out.exists() and any(out.iterdir()) and not o.resume:
-        raise FileExistsError(f"output directory {str(out)!r} is not empty; pass --resume to continue"
-                              " the run in it, or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_run_dir(out, o.resume)
     torch.manual_seed(o.seed)
     net = CrowdPolicyNet(hidden=o.hidden)
     optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
     start, agent_steps, best_score, wall_before = 0, 0, -math.inf, 0.0
     if o.resume and resume_path.exists():
         st = torch.load(resume_path, map_location="cpu", weights_only=False)
-        if st["run_config"] != run_config:
-            diff = sorted(k for k in set(st["run_config"]) | set(run_config)
-                          if st["run_config"].get(k) != run_config.get(k))
-            raise ValueError(f"--resume: the run in {str(out)!r} was started with different options"
-                             f" ({', '.join(diff)}); use the same ones")
+        check_resume_options(st["run_config"], run_config, out)
         net.load_state_dict(st["net"])
         optimizer.load_state_dict(st["optimizer"])
         start, agent_steps, best_score = st["update"], st["agent_steps"], st["best_score"]

@@ -383,3 +383,23 @@ def test_truncate_csv_after_on_header_only_file(tmp_path):
     path.write_text("global_step\n")
     truncate_csv_after(path, "global_step", 0)
     assert path.read_text() == "global_step\n"
+
+
+def test_run_dir_and_resume_option_checks(tmp_path):
+    from pathlib import Path
+
+    out = runlog.prepare_run_dir(tmp_path / "run", resume=False)
+    assert out.is_dir()
+    (out / "x.csv").write_text("a\n")
+    with pytest.raises(FileExistsError, match="not empty; pass --resume"):
+        runlog.prepare_run_dir(out, resume=False)
+    assert runlog.prepare_run_dir(out, resume=True) == Path(out)
+    runlog.check_resume_options({"a": 1}, {"a": 1}, out)
+    with pytest.raises(ValueError, match=r"different options \(a, b\)"):
+        runlog.check_resume_options({"a": 1, "b": 2}, {"a": 2}, out)
+    saved = {"options": {"lr": 1}, "model": {"E": 2}}
+    with pytest.raises(ValueError, match=r"\(model/train config\)"):
+        runlog.check_resume_options(saved, {"options": {"lr": 1}, "model": {"E": 8}}, out,
+                                    "options", "model/train config")
+    with pytest.raises(ValueError, match=r"\(lr\)"):
+        runlog.check_resume_options(saved, {"options": {"lr": 2}, "model": {"E": 2}}, out, "options")
