@@ -13,6 +13,15 @@ module and their optimisers, and does one training step on a batch of real trans
 * **Intrinsic rewards computed fresh** for every sampled (and simulated) transition by the
   current curiosity module, never stored in the replay buffer. HyperCuriosity and ICM are trained
   on the real transitions of each batch with their own Adam (lr 1e-4); RE3 is not trained.
+* **Intrinsic rewards centred** (``centre_intrinsic``, default on; not in the reference): the
+  batch's mean intrinsic reward is subtracted before it enters the targets. A positive reward on
+  every step is a bonus for *staying in the episode*: a success ends the stream, which is worth
+  about ``r̄_int / (1 − γ̄)``, and once ``r̄_int`` exceeds ``(1 − γ̄)·0.25 ≈ 0.0066`` per step
+  (the success reward's worth) hovering near the goal until the time-out pays more than reaching
+  it. A full default complex run did exactly that after episode 5,500 (validation success 98 % →
+  9 %, the robot parked 1–1.4 m from its goal; ``docs/design.md``). Centred, the bonus only
+  ranks transitions by novelty; it no longer pays for not finishing. The logged
+  ``intrinsic_reward`` is the raw mean.
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
 
 :class:`D3QNRobot` acts with depth-1, width-10 planning: the 10 actions of highest Q are
@@ -57,6 +66,7 @@ class TrainConfig:
     epsilon_decay_episodes: int = 4000
     planning_width: int = 10
     simulated_width: int = 5
+    centre_intrinsic: bool = True
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",
@@ -308,6 +318,9 @@ class D3QNLearner:
             intrinsic = cur.intrinsic_reward(obs, acts, all_next, index)
         else:
             intrinsic = torch.zeros_like(all_reward)
+        raw_mean = intrinsic[:b].mean()
+        if tc.centre_intrinsic and cur is not None:
+            intrinsic = intrinsic - intrinsic.mean()
         with torch.no_grad():
             best_next = self.q(all_next).argmax(-1)
             q_next = _q_select(self.q_target(all_next), best_next)
@@ -325,7 +338,7 @@ class D3QNLearner:
             pred_loss = F.mse_loss(self.predictor(obs), humans_next)
         total = loss + pred_loss + cur_loss
         return (total, real_loss.detach(), sim_loss.detach(), pred_loss.detach(),
-                cur_loss.detach(), intrinsic[:b].mean())
+                cur_loss.detach(), raw_mean.detach())
 
     def update_target(self) -> None:
         self.q_target.load_state_dict(self.q.state_dict())

@@ -68,9 +68,26 @@ class Options:
     buffer_size: int = 100_000
     target_update_episodes: int = 500
     lr: float = 1e-3
+    centre_intrinsic: bool = True
     threads: int = 2
     compile: bool = True
     progress: bool = True
+
+
+def _git_commit() -> str:
+    """The commit of the code that trains (``+uncommitted changes`` if tracked files differ), or
+    ``"unknown"`` outside a git checkout."""
+    import subprocess
+
+    repo = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+uncommitted changes" if dirty else "")
 
 
 def _episode_seed(seed: int, episode: int) -> int:
@@ -122,7 +139,7 @@ def train(o: Options) -> dict[str, Any]:
     mc = _model_config(o)
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
-                     lr=o.lr, predictor_lr=o.lr)
+                     lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic)
     out = Path(o.out)
     resume_path = out / "resume.pt"
     run_config = {"options": {k: v for k, v in asdict(o).items()
@@ -143,6 +160,9 @@ def train(o: Options) -> dict[str, Any]:
     wall_before = 0.0
     if o.resume and resume_path.exists():
         st = torch.load(resume_path, map_location="cpu", weights_only=False)
+        # runs started before intrinsic centring existed trained without it
+        st["run_config"]["options"].setdefault("centre_intrinsic", False)
+        st["run_config"]["train"].setdefault("centre_intrinsic", False)
         check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])
@@ -155,8 +175,15 @@ def train(o: Options) -> dict[str, Any]:
         truncate_csv_after(out / "validation.csv", "episode", start)
     elif o.resume:
         print(f"--resume: no {resume_path} yet; starting a new run", file=sys.stderr)
+    commits = []
+    if start > 0 and (out / "config.json").exists():
+        commits = json.loads((out / "config.json").read_text()).get("commits", [])
+    commit = _git_commit()
+    if not commits or commits[-1]["commit"] != commit:
+        commits.append({"commit": commit, "from_episode": start})
     (out / "config.json").write_text(json.dumps({**run_config, "label": _label(o, mc),
-                                                 "parameters": learner.parameter_counts()}, indent=1))
+                                                 "parameters": learner.parameter_counts(),
+                                                 "commits": commits}, indent=1))
     scenario_dict = _scenario_to_dict(scenario)
     label = _label(o, mc)
     gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)
@@ -292,6 +319,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target-update", type=int, default=d.target_update_episodes,
                    help="episodes between hard target-network updates")
     p.add_argument("--lr", type=float, default=d.lr, help="Adam learning rate of Q and the predictor")
+    p.add_argument("--centre-intrinsic", action=argparse.BooleanOptionalAction, default=d.centre_intrinsic,
+                   help="subtract the batch's mean intrinsic reward before it enters the TD targets"
+                        " (default on; --no-centre-intrinsic is the reference's raw bonus, which"
+                        " makes hovering short of the goal pay once it grows)")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=d.compile,
                    help="run the training step and the planner through torch.compile (default on;"
@@ -305,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
                 val_episodes=a.val_episodes, checkpoint_every=a.checkpoint_every,
                 batches_per_episode=a.batches_per_episode, batch_size=a.batch_size,
                 buffer_size=a.buffer_size, target_update_episodes=a.target_update, lr=a.lr,
+                centre_intrinsic=a.centre_intrinsic,
                 threads=a.threads, compile=a.compile, progress=not a.no_progress)
     try:
         summary = train(o)

@@ -175,6 +175,38 @@ def test_update_is_finite_and_fills_every_loss():
         assert any(not torch.equal(a, b) for a, b in zip(before, learner.q.parameters()))
 
 
+def test_centred_intrinsic_reward_pays_nothing_for_staying_in_the_episode():
+    """A constant intrinsic bonus on every transition is pure reward for not ending the episode;
+    centred (the default) it leaves the TD targets as they are without curiosity, raw it shifts
+    them. The logged intrinsic reward is the raw mean either way."""
+    env = RobotEnv("simple", split="train")
+    buf = ReplayBuffer(500, env.observation_space.shape[0])
+    for o, a, r, term, n, _ in _transitions(steps=200):
+        buf.add(o, a, r, term, n)
+
+    def td_with_constant_bonus(bonus, centre):
+        torch.manual_seed(0)
+        learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
+                              TrainConfig(batch_size=32, centre_intrinsic=centre))
+        original = learner.curiosity.loss_and_rewards
+
+        def constant(*args):
+            loss, r_real, r_sim = original(*args)
+            return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
+
+        learner.curiosity.loss_and_rewards = constant
+        losses = learner.update(buf.sample(np.random.default_rng(0), 32))
+        return losses
+
+    plain = td_with_constant_bonus(0.0, True)
+    centred = td_with_constant_bonus(0.5, True)
+    raw = td_with_constant_bonus(0.5, False)
+    assert centred["td"] == pytest.approx(plain["td"], rel=1e-5)
+    assert centred["td_simulated"] == pytest.approx(plain["td_simulated"], rel=1e-5)
+    assert raw["td"] > plain["td"] + 0.1          # (Q + 0.5)² errors instead of Q²
+    assert centred["intrinsic_reward"] == pytest.approx(0.5) == raw["intrinsic_reward"]
+
+
 def test_hypercuriosity_reward_is_the_poincare_distance():
     torch.manual_seed(0)
     hc = HyperCuriosity(2)

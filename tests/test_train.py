@@ -118,3 +118,20 @@ def test_learning_on_an_empty_floor_raises_the_success_rate(tmp_path, scenario_f
     rows = _rows(tmp_path / "learn" / "train.csv")
     first = sum(r["event"] == "success" for r in rows[:20]) / 20
     assert summary["validation"]["success_rate"] >= 0.9 > first + 0.3, (first, summary["validation"])
+
+
+def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, scenario_file):
+    """A resume.pt without the centring setting trained with the raw bonus: resuming it with
+    centring (the default now) is refused by name; without it the run goes on."""
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "old", episodes=2, centre_intrinsic=False))
+    path = tmp_path / "old" / "resume.pt"
+    st = torch.load(path, weights_only=False)
+    del st["run_config"]["options"]["centre_intrinsic"], st["run_config"]["train"]["centre_intrinsic"]
+    torch.save(st, path)
+    with pytest.raises(ValueError, match="centre_intrinsic"):
+        train(_tiny(tmp_path, sc, "old", episodes=4, resume=True))
+    train(_tiny(tmp_path, sc, "old", episodes=4, resume=True, centre_intrinsic=False))
+    assert load_checkpoint(tmp_path / "old" / "last.pt").episode == 4
+    commits = json.loads((tmp_path / "old" / "config.json").read_text())["commits"]
+    assert commits[0]["from_episode"] == 0 and len(commits) == 1
