@@ -10,6 +10,10 @@ jerk and minimum time to collision (:func:`crowdnav_mz.metrics.social_metrics`).
 also writes them, with the per-episode records (each with its social metrics) when
 ``--per-episode`` is given.
 
+``--pretrained NAME`` evaluates a robot that ships with the suite (:mod:`crowdnav_mz.pretrained`);
+``--paper-tables`` re-evaluates all of them and the ORCA robot on the paper's test scenarios and
+prints its tables beside ours (:mod:`crowdnav_mz.paper`; ``--markdown PATH`` for the README).
+
 ``--workers N`` runs blocks of episodes in N spawned processes with identical results.
 
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
@@ -275,7 +279,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", default=None,
                    help="evaluate a trained robot from this checkpoint (best.pt / last.pt of a"
                         " training run) instead of --robot")
-    p.add_argument("--scenario", default="complex", help="scenario name or path to a .toml file")
+    p.add_argument("--pretrained", default=None,
+                   help="evaluate a robot that ships with the suite, by name (python -m"
+                        " crowdnav_mz.pretrained list)")
+    p.add_argument("--paper-tables", action="store_true",
+                   help="re-evaluate the shipped robots and the ORCA robot on the paper's test"
+                        " scenarios and print the paper's tables beside ours (--episodes each)")
+    p.add_argument("--markdown", default=None, help="with --paper-tables: also write the tables as Markdown here")
+    p.add_argument("--scenario", default=None,
+                   help="scenario name or path to a .toml file (default complex; with"
+                        " --paper-tables: which of the paper's scenarios, comma-separated, default all)")
     p.add_argument("--humans", default=None,
                    help="crowd model: orca, social_force, learned, linear, or package.module:Class"
                         " (default: the scenario's); several, comma-separated, give one table row each")
@@ -302,10 +315,27 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
-    if args.compile and not args.checkpoint:
-        p.error("--compile applies to a trained robot (--checkpoint PATH)")
+    if sum(x is not None and x is not False for x in (args.checkpoint, args.pretrained,
+                                                      args.paper_tables or None)) > 1:
+        p.error("give one of --checkpoint, --pretrained and --paper-tables")
+    if args.compile and not (args.checkpoint or args.pretrained or args.paper_tables):
+        p.error("--compile applies to a trained robot (--checkpoint PATH or --pretrained NAME)")
+    if args.markdown and not args.paper_tables:
+        p.error("--markdown applies to --paper-tables")
+    if args.paper_tables:
+        return _paper_tables_main(p, args)
+    args.scenario = args.scenario or "complex"
     try:
-        if args.checkpoint:
+        if args.pretrained:
+            import torch
+
+            from crowdnav_mz import pretrained
+
+            torch.set_num_threads(args.threads)
+            robot = pretrained.load(args.pretrained)
+            if args.compile:
+                robot.learner.compile()
+        elif args.checkpoint:
             import torch
 
             from crowdnav_mz.agents.d3qn import D3QNRobot
@@ -340,6 +370,31 @@ def main(argv: list[str] | None = None) -> int:
             out["episodes"] = {r["summary"]["humans"]: r["episodes"] for r in results}
     if args.json:
         write_json_atomic(args.json, out)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    import torch
+
+    from crowdnav_mz.paper import format_tables, paper_tables
+
+    torch.set_num_threads(args.threads)
+    scenarios = None if args.scenario is None else [c.strip() for c in args.scenario.split(",")]
+    if args.humans is not None or args.humans_checkpoint:
+        p.error("--paper-tables evaluates against each scenario's own crowd (ORCA); use"
+                " --pretrained NAME --humans … for other crowds")
+    try:
+        rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
+                            progress=not args.no_progress, scenarios=scenarios)
+    except (ValueError, KeyError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    print(format_tables(rows))
+    if args.markdown:
+        Path(args.markdown).write_text(format_tables(rows, markdown=True) + "\n")
+        print(f"wrote {args.markdown}")
+    if args.json:
+        write_json_atomic(args.json, {"rows": rows})
         print(f"wrote {args.json}")
     return 0
 

@@ -1,0 +1,109 @@
+"""Shipped robots: export with a manifest, loading by name, and the paper-tables command."""
+
+import numpy as np
+import pytest
+import torch
+
+from crowdnav_mz import paper, pretrained
+from crowdnav_mz.agents.checkpoint import load_checkpoint
+from crowdnav_mz.evaluate import main as evaluate_main
+from crowdnav_mz.train import Options, train
+
+FEW_HUMANS = """
+name = "two_circle"
+time_step_s = 0.25
+time_limit_s = 10.0
+[[humans]]
+count = 2
+spawn = "circle"
+"""
+
+
+@pytest.fixture
+def run_dir(tmp_path, scenario_file):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    out = tmp_path / "run"
+    train(Options(scenario=str(sc), out=str(out), episodes=4, validate_every=2, val_episodes=2,
+                  checkpoint_every=2, batches_per_episode=2, batch_size=16, buffer_size=2000,
+                  target_update_episodes=2, progress=False, threads=1, compile=False, seed=3))
+    return out
+
+
+@pytest.fixture
+def shipped_dir(tmp_path, monkeypatch):
+    d = tmp_path / "pretrained"
+    d.mkdir()
+    monkeypatch.setattr(pretrained, "_data_dir", lambda: d)
+    return d
+
+
+def test_export_writes_a_small_robot_with_its_manifest(run_dir, shipped_dir):
+    target = pretrained.export(run_dir, "tiny")
+    assert target == shipped_dir / "tiny.pt" and target.stat().st_size < 1_000_000
+    assert pretrained.available() == ["tiny"]
+    m = pretrained.manifest("tiny")
+    best = load_checkpoint(run_dir / "best.pt")
+    assert (m["agent"], m["embedding_dim"], m["curiosity"]) == ("hyp2nav", 2, "hyper")
+    assert (m["scenario"], m["crowd"], m["seed"], m["episodes"]) == ("two_circle", "orca", 3, best.episode)
+    assert m["run_episodes"] == 4 and m["parameters"] == 55_492 and m["wall_clock_s"] > 0
+    assert m["recipe"]["target_update_episodes"] == 2 and m["recipe"]["centre_intrinsic"] is True
+    assert len(m["commits"]) == 1 and m["commits"][0]["from_episode"] == 0
+    assert "--scenario" in m["command"] and "--episodes 4" in m["command"]
+    assert [v["episode"] for v in m["validation_curve"]] == ["2", "4"]
+    assert torch.load(target, weights_only=False)["networks"]["curiosity"] is None
+    # The shipped robot plans exactly as the run's checkpoint does.
+    robot = pretrained.load("tiny")
+    obs = np.random.default_rng(0).normal(size=(20, 9 + 5 * 2)).astype(np.float32)
+    from crowdnav_mz.agents.d3qn import D3QNRobot
+    np.testing.assert_array_equal(robot.act(obs), D3QNRobot(best.learner).act(obs))
+
+
+def test_bad_names_and_runs_are_named(run_dir, shipped_dir, tmp_path):
+    pretrained.export(run_dir, "tiny")
+    with pytest.raises(ValueError, match="no pretrained robot 'nope'; shipped: tiny"):
+        pretrained.load("nope")
+    with pytest.raises(ValueError, match="plain name"):
+        pretrained.path("../tiny")
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        pretrained.export(run_dir, "x", checkpoint="missing.pt")
+
+
+def test_evaluate_loads_a_shipped_robot_by_name(run_dir, shipped_dir, capsys):
+    pretrained.export(run_dir, "tiny")
+    assert evaluate_main(["--pretrained", "tiny", "--scenario", "simple", "--episodes", "2",
+                          "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "robot tiny" in out and "success" in out
+    with pytest.raises(SystemExit):
+        evaluate_main(["--pretrained", "nope", "--episodes", "1", "--no-progress"])
+    assert "shipped: tiny" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        evaluate_main(["--pretrained", "tiny", "--checkpoint", "x.pt", "--no-progress"])
+    assert "one of --checkpoint, --pretrained and --paper-tables" in capsys.readouterr().err
+
+
+def test_paper_tables_put_our_rows_beside_the_papers(run_dir, shipped_dir, tmp_path, capsys):
+    pretrained.export(run_dir, "hyp2nav-e2-simple")
+    rows = paper.paper_tables(episodes=2, progress=False, scenarios=["simple"])
+    by = {r["method"]: r for r in rows}
+    assert list(by) == ["ORCA robot", "Hyp²Nav-128", "Hyp²Nav (E=2)"]
+    assert by["Hyp²Nav-128"]["ours"] is None and "not shipped" in by["Hyp²Nav-128"]["note"]
+    ours = by["Hyp²Nav (E=2)"]["ours"]
+    assert ours["episodes"] == 2 and ours["scenario"] == "simple" and ours["parameters"] == 55_492
+    assert by["Hyp²Nav (E=2)"]["paper"]["success_pct"] == 99.5
+    assert by["ORCA robot"]["ours"]["robot"] == "orca"
+    text = paper.format_tables(rows)
+    assert "simple (5 humans)" in text and "99.5" in text and "not shipped" in text
+    md = tmp_path / "tables.md"
+    assert evaluate_main(["--paper-tables", "--scenario", "simple", "--episodes", "2",
+                          "--markdown", str(md), "--no-progress"]) == 0
+    assert "| Hyp²Nav (E=2) | 55K / 55,492 |" in md.read_text()
+    with pytest.raises(ValueError, match="no scenario corridor"):
+        paper.paper_tables(episodes=1, scenarios=["corridor"])
+
+
+def test_every_paper_row_names_a_known_scenario_and_figures_match_spec():
+    assert {r.scenario for r in paper.PAPER} == set(paper.SCENARIO_TITLES)
+    e2 = {r.scenario: r for r in paper.PAPER if r.method == "Hyp²Nav (E=2)"}
+    assert (e2["complex"].success_pct, e2["complex"].average_return, e2["complex"].nav_time_s) == (99.3, 0.698, 12.04)
+    assert (e2["complex_square"].success_pct, e2["generalization"].success_pct) == (99.8, 94.6)
