@@ -234,6 +234,10 @@ def test_wheel_contains_the_mapped_packages(tmp_path):
                      "crowdnav_mz/scenarios/simple.toml", "crowdnav_mz/scenarios/complex_square.toml",
                      "crowdnav_mz/scenarios/generalization.toml",
                      "crowdnav_mz/policies/learned.py", "crowdnav_mz/policies/data/learned_default.pt",
-                     "crowdnav_mz/human_env.py", "crowdnav_mz/train_humans.py"]:
+                     "crowdnav_mz/human_env.py", "crowdnav_mz/train_humans.py",
+                     "crowdnav_mz/pretrained.py", "crowdnav_mz/paper.py",
+                     *(f"crowdnav_mz/agents/pretrained/{p.name}"
+                       for p in (root / "agents" / "pretrained").glob("*.pt"))]:
         assert required in names, required
+    assert "crowdnav_mz/agents/pretrained/hyp2nav-e2-simple.pt" in names
     assert not any(n.startswith(("agents/", "policies/", "scenarios/", "tests/")) for n in names)

@@ -1,0 +1,41 @@
+"""The robots that ship with the suite: size, manifest, and that they still navigate."""
+
+import pytest
+
+from crowdnav_mz import pretrained
+from crowdnav_mz.evaluate import evaluate
+
+# name -> (agent, E, curiosity, training scenario, parameters as trained)
+EXPECTED = {
+    "hyp2nav-e2-simple": ("hyp2nav", 2, "hyper", "simple", 55_492),
+    "hyp2nav-e2-complex": ("hyp2nav", 2, "hyper", "complex", 55_492),
+    "hyp2nav-e128-simple": ("hyp2nav", 128, "hyper", "simple", 143_566),
+    "hyp2nav-e128-complex": ("hyp2nav", 128, "hyper", "complex", 143_566),
+    "sgd3qn-icm-complex": ("sgd3qn", None, "icm", "complex", 361_326),
+}
+SHIPPED = [n for n in EXPECTED if n in pretrained.available()]
+
+
+def test_the_shipped_robots_are_the_expected_ones():
+    assert set(pretrained.available()) <= set(EXPECTED) | {"hyp2nav-e8-complex", "sgd3qn-icm-e2-complex",
+                                                           "sgd3qn-icm-e8-complex"}
+    assert "hyp2nav-e2-simple" in SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_a_shipped_robot_is_small_and_describes_itself(name):
+    assert pretrained.path(name).stat().st_size < 1_000_000
+    m = pretrained.manifest(name)
+    agent, e, curiosity, scenario, params = EXPECTED[name]
+    assert (m["agent"], m["embedding_dim"], m["curiosity"], m["scenario"]) == (agent, e, curiosity, scenario)
+    assert m["parameters"] == params and m["crowd"] == "orca"
+    assert m["episodes"] > 0 and m["wall_clock_s"] > 0 and m["commits"] and m["command"]
+    assert m["validation"]["success_rate"] >= 0.95
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_a_shipped_robot_still_navigates(name):
+    """30 test episodes of its own scenario: a broken loader or a changed environment shows here."""
+    s = evaluate(pretrained.load(name), pretrained.manifest(name)["scenario"], None, 30,
+                 progress=False)["summary"]
+    assert s["success_rate"] >= 0.9, s
