@@ -245,6 +245,9 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(data, f, indent=1, default=_json_default)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; results are not private
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -192,6 +192,9 @@ def write_png(image: np.ndarray, path: str | os.PathLike) -> None:
     os.close(fd)
     try:
         Image.fromarray(image).save(tmp, format="PNG")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; a figure is not private
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

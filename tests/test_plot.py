@@ -49,6 +49,10 @@ def test_cli_writes_a_png_with_one_legend_row_per_run(tmp_path):
     im = Image.open(out)
     assert im.size == (1040, 2 * 300 + 2 * 18 + 12)
     assert np.asarray(im).std() > 0
+    import os
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask      # not mkstemp's private 0600
 
 
 def test_plot_errors(tmp_path):
