@@ -98,8 +98,8 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
     opts = config["options"]
     episode = int(d["episode"])
     with open(run_dir / "validation.csv", newline="") as f:
-        validations = [{k: (float(v) if k not in ("episode", "best") else v) for k, v in r.items()}
-                       for r in csv.DictReader(f)]
+        validations = [{k: int(v) if k == "episode" else (v == "True" if k == "best" else float(v))
+                        for k, v in r.items()} for r in csv.DictReader(f)]
     wall, run_episodes = _wall_clock_at(run_dir, episode)
     m = {"name": name, "agent": d["model"]["agent"], "embedding_dim": d["model"]["embedding_dim"],
          "curiosity": d["model"]["curiosity"], "curvature": d["model"]["curvature"],

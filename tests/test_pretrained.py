@@ -49,7 +49,8 @@ def test_export_writes_a_small_robot_with_its_manifest(run_dir, shipped_dir):
     assert m["recipe"]["target_update_episodes"] == 2 and m["recipe"]["centre_intrinsic"] is True
     assert len(m["commits"]) == 1 and m["commits"][0]["from_episode"] == 0
     assert "--scenario" in m["command"] and "--episodes 4" in m["command"]
-    assert [v["episode"] for v in m["validation_curve"]] == ["2", "4"]
+    assert [v["episode"] for v in m["validation_curve"]] == [2, 4]
+    assert all(isinstance(v["best"], bool) and 0 <= v["success_rate"] <= 1 for v in m["validation_curve"])
     assert torch.load(target, weights_only=False)["networks"]["curiosity"] is None
     # The shipped robot plans exactly as the run's checkpoint does.
     robot = pretrained.load("tiny")
