@@ -28,6 +28,17 @@ spawn = "circle"
 """
 
 
+# Two circle crossers, a 10 s limit: short training runs.
+FEW_HUMANS = """
+name = "two_circle"
+time_step_s = 0.25
+time_limit_s = 10.0
+[[humans]]
+count = 2
+spawn = "circle"
+"""
+
+
 # A wall segment and a 1 m x 2 m box between the crowd and its goals (obstacle tests).
 WALLED = """
 name = "walled"

@@ -3,20 +3,13 @@
 import numpy as np
 import pytest
 import torch
+from conftest import FEW_HUMANS
 
 from crowdnav_mz import paper, pretrained
 from crowdnav_mz.agents.checkpoint import load_checkpoint
 from crowdnav_mz.evaluate import main as evaluate_main
 from crowdnav_mz.train import Options, train
 
-FEW_HUMANS = """
-name = "two_circle"
-time_step_s = 0.25
-time_limit_s = 10.0
-[[humans]]
-count = 2
-spawn = "circle"
-"""
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 """The embedding-size study: table, bar chart geometry, and the command on a trained run."""
 
-import numpy as np
 import pytest
+from conftest import FEW_HUMANS
 
 from crowdnav_mz import study
 from crowdnav_mz.plot import panel_box
@@ -53,14 +53,7 @@ def test_table_orders_by_size_then_geometry_and_rejects_duplicate_bars():
 
 
 def test_command_evaluates_runs_and_writes_the_chart(tmp_path, scenario_file, capsys):
-    sc = scenario_file("""
-name = "two_circle"
-time_step_s = 0.25
-time_limit_s = 10.0
-[[humans]]
-count = 2
-spawn = "circle"
-""", "two_circle")
+    sc = scenario_file(FEW_HUMANS, "two_circle")
     for name, agent, e in (("hyp", "hyp2nav", 2), ("euc", "sgd3qn", 8)):
         train(Options(scenario=str(sc), out=str(tmp_path / name), agent=agent, embedding_dim=e,
                       episodes=2, validate_every=2, val_episodes=1, checkpoint_every=2,

@@ -5,6 +5,7 @@ import json
 
 import pytest
 import torch
+from conftest import FEW_HUMANS
 
 from crowdnav_mz.agents.checkpoint import load_checkpoint
 from crowdnav_mz.train import Options, main, train
@@ -17,14 +18,6 @@ time_limit_s = 20.0
 humans = []
 """
 
-FEW_HUMANS = """
-name = "two_circle"
-time_step_s = 0.25
-time_limit_s = 10.0
-[[humans]]
-count = 2
-spawn = "circle"
-"""
 
 
 def _tiny(tmp_path, scenario, name, **kw):
