@@ -22,6 +22,12 @@ module and their optimisers, and does one training step on a batch of real trans
   9 %, the robot parked 1–1.4 m from its goal; ``docs/design.md``). Centred, the bonus only
   ranks transitions by novelty; it no longer pays for not finishing. The logged
   ``intrinsic_reward`` is the raw mean.
+* **Intrinsic rewards capped** (``intrinsic_cap``, default off; not in the reference): with a cap
+  c, every intrinsic reward is multiplied by ``min(1, c / m)``, m an exponential moving average
+  (over the last ~100 training steps) of the raw batch mean, so the bonus's mean never exceeds c
+  and its spread shrinks with it. The curiosity modules' raw scale grows with their size:
+  HyperCuriosity pays about 0.005 per step at E = 2 and 0.015–0.05 at E = 128, as large as the
+  goal-progress reward of a step (0.2·0.25 m); ``docs/design.md`` has the runs.
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
 
 :class:`D3QNRobot` acts with depth-1, width-10 planning: the 10 actions of highest Q are
@@ -67,6 +73,7 @@ class TrainConfig:
     planning_width: int = 10
     simulated_width: int = 5
     centre_intrinsic: bool = True
+    intrinsic_cap: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",
@@ -78,6 +85,10 @@ class TrainConfig:
             raise ValueError(f"planning_width and simulated_width must be at most {N_ACTIONS}")
         if not 0 < self.gamma_per_s <= 1:
             raise ValueError(f"gamma_per_s must be in (0, 1], got {self.gamma_per_s}")
+        if self.intrinsic_cap is not None and not (isinstance(self.intrinsic_cap, (int, float))
+                                                   and math.isfinite(self.intrinsic_cap)
+                                                   and self.intrinsic_cap > 0):
+            raise ValueError(f"intrinsic_cap must be a positive number or None, got {self.intrinsic_cap!r}")
         for name in ("lr", "predictor_lr", "curiosity_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -186,6 +197,7 @@ class D3QNLearner:
         trainable = [p for p in self.curiosity.parameters() if p.requires_grad] if self.curiosity else []
         self.curiosity_opt = torch.optim.Adam(trainable, lr=train.curiosity_lr, fused=True) if trainable else None
         self.updates = 0
+        self.intrinsic_mean_ema: float | None = None   # for intrinsic_cap
         self._loss_fn = self._losses
         self._plan_fn = self._plan_eager
         self.compiled = False
@@ -263,7 +275,8 @@ class D3QNLearner:
         obs = batch["obs"]
         has_humans = obs.shape[1] > ROBOT_DIM
         total, real_loss, sim_loss, pred_loss, cur_loss, intrinsic = self._loss_fn(
-            obs, batch["action"], batch["reward"], batch["done"], batch["next_obs"])
+            obs, batch["action"], batch["reward"], batch["done"], batch["next_obs"],
+            torch.tensor(self.intrinsic_scale()))
         # The three losses have disjoint parameters: one backward pass serves all three.
         learned = self.curiosity_opt is not None
         self.q_opt.zero_grad(set_to_none=True)
@@ -277,14 +290,27 @@ class D3QNLearner:
         if learned:
             self.curiosity_opt.step()
         self.updates += 1
+        if self.curiosity is not None and self.train_config.intrinsic_cap is not None:
+            m = intrinsic.item()
+            self.intrinsic_mean_ema = m if self.intrinsic_mean_ema is None else (
+                0.99 * self.intrinsic_mean_ema + 0.01 * m)
         return {"td": real_loss.item(), "td_simulated": sim_loss.item(),
                 "predictor": pred_loss.item(), "curiosity": cur_loss.item(),
                 "intrinsic_reward": intrinsic.item()}
 
-    def _losses(self, obs: Tensor, action: Tensor, reward: Tensor, done: Tensor, next_obs: Tensor
-                ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
+    def intrinsic_scale(self) -> float:
+        """The factor applied to the intrinsic rewards of the next step: ``min(1, cap / m)`` with
+        ``intrinsic_cap`` set and a running mean m of the raw bonus, else 1."""
+        cap, m = self.train_config.intrinsic_cap, self.intrinsic_mean_ema
+        if cap is None or m is None or m <= cap:
+            return 1.0
+        return cap / m
+
+    def _losses(self, obs: Tensor, action: Tensor, reward: Tensor, done: Tensor, next_obs: Tensor,
+                intrinsic_scale: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
         """The summed loss of a step and its parts (TD on real and simulated transitions,
-        predictor, curiosity) and the mean intrinsic reward of the real transitions."""
+        predictor, curiosity) and the raw mean intrinsic reward of the real transitions
+        (``intrinsic_scale`` multiplies the intrinsic rewards that enter the targets)."""
         tc = self.train_config
         b = obs.shape[0]
         la = self.lookahead
@@ -319,6 +345,7 @@ class D3QNLearner:
         else:
             intrinsic = torch.zeros_like(all_reward)
         raw_mean = intrinsic[:b].mean()
+        intrinsic = intrinsic * intrinsic_scale
         if tc.centre_intrinsic and cur is not None:
             intrinsic = intrinsic - intrinsic.mean()
         with torch.no_grad():
@@ -357,7 +384,7 @@ class D3QNLearner:
     def training_state(self) -> dict[str, Any]:
         s = {"networks": self.networks_state(), "q_target": self.q_target.state_dict(),
              "q_opt": self.q_opt.state_dict(), "predictor_opt": self.predictor_opt.state_dict(),
-             "updates": self.updates}
+             "updates": self.updates, "intrinsic_mean_ema": self.intrinsic_mean_ema}
         if self.curiosity_opt is not None:
             s["curiosity_opt"] = self.curiosity_opt.state_dict()
         return s
@@ -370,6 +397,7 @@ class D3QNLearner:
         if self.curiosity_opt is not None:
             self.curiosity_opt.load_state_dict(s["curiosity_opt"])
         self.updates = s["updates"]
+        self.intrinsic_mean_ema = s.get("intrinsic_mean_ema")
 
 
 class D3QNRobot:

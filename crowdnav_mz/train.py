@@ -69,6 +69,7 @@ class Options:
     target_update_episodes: int = 500
     lr: float = 1e-3
     centre_intrinsic: bool = True
+    intrinsic_cap: float | None = None
     threads: int = 2
     compile: bool = True
     progress: bool = True
@@ -139,7 +140,8 @@ def train(o: Options) -> dict[str, Any]:
     mc = _model_config(o)
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
-                     lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic)
+                     lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
+                     intrinsic_cap=o.intrinsic_cap)
     out = Path(o.out)
     resume_path = out / "resume.pt"
     run_config = {"options": {k: v for k, v in asdict(o).items()
@@ -163,6 +165,8 @@ def train(o: Options) -> dict[str, Any]:
         # runs started before intrinsic centring existed trained without it
         st["run_config"]["options"].setdefault("centre_intrinsic", False)
         st["run_config"]["train"].setdefault("centre_intrinsic", False)
+        st["run_config"]["options"].setdefault("intrinsic_cap", None)   # and before the cap
+        st["run_config"]["train"].setdefault("intrinsic_cap", None)
         check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])
@@ -323,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="subtract the batch's mean intrinsic reward before it enters the TD targets"
                         " (default on; --no-centre-intrinsic is the reference's raw bonus, which"
                         " makes hovering short of the goal pay once it grows)")
+    p.add_argument("--intrinsic-cap", type=float, default=d.intrinsic_cap, metavar="C",
+                   help="scale the intrinsic rewards so that their running mean is at most C per step"
+                        " (default: no cap, the reference's scale)")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=d.compile,
                    help="run the training step and the planner through torch.compile (default on;"
@@ -336,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
                 val_episodes=a.val_episodes, checkpoint_every=a.checkpoint_every,
                 batches_per_episode=a.batches_per_episode, batch_size=a.batch_size,
                 buffer_size=a.buffer_size, target_update_episodes=a.target_update, lr=a.lr,
-                centre_intrinsic=a.centre_intrinsic,
+                centre_intrinsic=a.centre_intrinsic, intrinsic_cap=a.intrinsic_cap,
                 threads=a.threads, compile=a.compile, progress=not a.no_progress)
     try:
         summary = train(o)

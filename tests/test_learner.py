@@ -207,6 +207,59 @@ def test_centred_intrinsic_reward_pays_nothing_for_staying_in_the_episode():
     assert centred["intrinsic_reward"] == pytest.approx(0.5) == raw["intrinsic_reward"]
 
 
+def test_intrinsic_cap_scales_the_bonus_to_its_running_mean():
+    """With ``intrinsic_cap`` c and a running mean m > c of the raw bonus, the bonus enters the
+    targets times c / m: a raw bonus of 0.5 with m = 0.5 and c = 0.1 trains exactly as an uncapped
+    bonus of 0.1. The running mean starts at the first batch's raw mean and moves by 1 % a step,
+    and it travels with the training state."""
+    env = RobotEnv("simple", split="train")
+    buf = ReplayBuffer(500, env.observation_space.shape[0])
+    for o, a, r, term, n, _ in _transitions(steps=200):
+        buf.add(o, a, r, term, n)
+
+    def learner_with_constant_bonus(bonus, cap):
+        torch.manual_seed(0)
+        learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
+                              TrainConfig(batch_size=32, centre_intrinsic=False, intrinsic_cap=cap))
+        original = learner.curiosity.loss_and_rewards
+
+        def constant(*args):
+            loss, r_real, r_sim = original(*args)
+            return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
+
+        learner.curiosity.loss_and_rewards = constant
+        return learner
+
+    batch = buf.sample(np.random.default_rng(0), 32)
+    capped = learner_with_constant_bonus(0.5, 0.1)
+    assert capped.intrinsic_scale() == 1.0                 # no running mean yet
+    capped.intrinsic_mean_ema = 0.5
+    assert capped.intrinsic_scale() == pytest.approx(0.2)
+    small = learner_with_constant_bonus(0.1, None)
+    big = learner_with_constant_bonus(0.5, None)
+    lc, ls, lb = capped.update(batch), small.update(batch), big.update(batch)
+    assert lc["td"] == pytest.approx(ls["td"], rel=1e-5)
+    assert lc["td_simulated"] == pytest.approx(ls["td_simulated"], rel=1e-5)
+    assert lb["td"] > ls["td"] + 0.05
+    assert lc["intrinsic_reward"] == pytest.approx(0.5)    # logged raw
+    fresh = learner_with_constant_bonus(0.3, 0.1)
+    fresh.update(batch)
+    assert fresh.intrinsic_mean_ema == pytest.approx(0.3)
+    fresh.intrinsic_mean_ema = 0.2
+    fresh.update(batch)
+    assert fresh.intrinsic_mean_ema == pytest.approx(0.99 * 0.2 + 0.01 * 0.3)
+    resumed = learner_with_constant_bonus(0.3, 0.1)
+    resumed.load_training_state(fresh.training_state())
+    assert resumed.intrinsic_scale() == pytest.approx(fresh.intrinsic_scale()) == pytest.approx(0.1 / 0.201)
+    assert big.intrinsic_mean_ema is None                  # no cap: nothing tracked
+
+
+@pytest.mark.parametrize("cap", [0.0, -0.01, float("nan"), float("inf"), "0.1"])
+def test_intrinsic_cap_must_be_a_positive_number(cap):
+    with pytest.raises(ValueError, match="intrinsic_cap must be a positive number"):
+        TrainConfig(intrinsic_cap=cap)
+
+
 def test_hypercuriosity_reward_is_the_poincare_distance():
     torch.manual_seed(0)
     hc = HyperCuriosity(2)

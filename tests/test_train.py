@@ -98,6 +98,10 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
         main(["--agent", "hyp2nav", "--embedding-dim", "0", "--out", str(tmp_path / "y"),
               "--no-progress"])
     assert "embedding_dim" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--intrinsic-cap", "-0.01", "--out", str(tmp_path / "z"), "--no-progress"])
+    assert "intrinsic_cap must be a positive number" in capsys.readouterr().err
+    assert not (tmp_path / "z").exists()
 
 
 def test_learning_on_an_empty_floor_raises_the_success_rate(tmp_path, scenario_file):
@@ -121,6 +125,8 @@ def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, 
     path = tmp_path / "old" / "resume.pt"
     st = torch.load(path, weights_only=False)
     del st["run_config"]["options"]["centre_intrinsic"], st["run_config"]["train"]["centre_intrinsic"]
+    del st["run_config"]["options"]["intrinsic_cap"], st["run_config"]["train"]["intrinsic_cap"]
+    del st["learner"]["intrinsic_mean_ema"]
     torch.save(st, path)
     with pytest.raises(ValueError, match="centre_intrinsic"):
         train(_tiny(tmp_path, sc, "old", episodes=4, resume=True))
