@@ -109,7 +109,8 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
                                          "buffer_size", "lr", "validate_every", "val_episodes",
                                          ) if k in opts}
                    | {"centre_intrinsic": bool(opts.get("centre_intrinsic", False)),
-                      "intrinsic_cap": opts.get("intrinsic_cap")},
+                      "intrinsic_cap": opts.get("intrinsic_cap"),
+                      "timeouts": opts.get("timeouts", "truncate")},
          "wall_clock_s": wall,
          "parameters": int(d["parameters"]["total"]),
          "validation": d["metrics"].get("validation", {}),
@@ -137,6 +138,8 @@ def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
               f"--validate-every {opts['validate_every']}"]
     if not opts.get("centre_intrinsic", False):     # runs from before the option trained raw
         parts.append("--no-centre-intrinsic")
+    if opts.get("timeouts", "truncate") != "truncate":
+        parts.append(f"--timeouts {opts['timeouts']}")
     if opts.get("intrinsic_cap") is not None:
         parts.append(f"--intrinsic-cap {opts['intrinsic_cap']}")
     parts.append(f"--out {run_dir}")

@@ -70,6 +70,7 @@ class Options:
     lr: float = 1e-3
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
+    timeouts: str = "truncate"
     threads: int = 2
     compile: bool = True
     progress: bool = True
@@ -111,6 +112,8 @@ def _check_options(o: Options) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {v!r}")
     if o.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {o.seed}")
+    if o.timeouts not in ("truncate", "terminal"):
+        raise ValueError(f"--timeouts must be 'truncate' or 'terminal', got {o.timeouts!r}")
 
 
 def _label(o: Options, mc) -> str:
@@ -167,6 +170,7 @@ def train(o: Options) -> dict[str, Any]:
         st["run_config"]["train"].setdefault("centre_intrinsic", False)
         st["run_config"]["options"].setdefault("intrinsic_cap", None)   # and before the cap
         st["run_config"]["train"].setdefault("intrinsic_cap", None)
+        st["run_config"]["options"].setdefault("timeouts", "truncate")
         check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])
@@ -191,6 +195,7 @@ def train(o: Options) -> dict[str, Any]:
     scenario_dict = _scenario_to_dict(scenario)
     label = _label(o, mc)
     gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)
+    terminal_timeouts = o.timeouts == "terminal"
 
     train_log = CSVLogger(out / "train.csv", TRAIN_FIELDS, append=start > 0)
     val_log = CSVLogger(out / "validation.csv", VAL_FIELDS, append=start > 0)
@@ -214,7 +219,7 @@ def train(o: Options) -> dict[str, Any]:
                 else:
                     action = robot.act(obs)
                 next_obs, reward, terminated, truncated, info = env.step(action)
-                buffer.add(obs, action, reward, terminated, next_obs)
+                buffer.add(obs, action, reward, terminated or (terminal_timeouts and truncated), next_obs)
                 ret += disc * reward
                 disc *= gamma
                 steps += 1
@@ -330,6 +335,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--intrinsic-cap", type=float, default=d.intrinsic_cap, metavar="C",
                    help="scale the intrinsic rewards so that their running mean is at most C per step"
                         " (default: no cap, the reference's scale)")
+    p.add_argument("--timeouts", default=d.timeouts, choices=["truncate", "terminal"],
+                   help="how a timed-out episode's last transition enters the replay: 'truncate'"
+                        " bootstraps it (default), 'terminal' ends it with reward 0 as the"
+                        " reference's trainer does, so hovering short of the goal is worth 0")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=d.compile,
                    help="run the training step and the planner through torch.compile (default on;"
@@ -344,7 +353,7 @@ def main(argv: list[str] | None = None) -> int:
                 batches_per_episode=a.batches_per_episode, batch_size=a.batch_size,
                 buffer_size=a.buffer_size, target_update_episodes=a.target_update, lr=a.lr,
                 centre_intrinsic=a.centre_intrinsic, intrinsic_cap=a.intrinsic_cap,
-                threads=a.threads, compile=a.compile, progress=not a.no_progress)
+                timeouts=a.timeouts, threads=a.threads, compile=a.compile, progress=not a.no_progress)
     try:
         summary = train(o)
     except (ValueError, KeyError, FileExistsError) as exc:

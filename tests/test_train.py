@@ -3,6 +3,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 import torch
 from conftest import FEW_HUMANS
@@ -90,6 +91,26 @@ def test_resume_refuses_changed_options(tmp_path, scenario_file):
         train(_tiny(tmp_path, sc, "run", resume=True, lr=5e-4))
 
 
+@pytest.mark.parametrize("timeouts", ["truncate", "terminal"])
+def test_timeouts_truncate_or_end_the_stored_episode(tmp_path, scenario_file, timeouts):
+    """The replay's done flags: one per collision or success, and with ``timeouts='terminal'``
+    also one on the last transition of every timed-out episode; ``'truncate'`` lets it bootstrap."""
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, timeouts, episodes=6, timeouts=timeouts))
+    rows = _rows(tmp_path / timeouts / "train.csv")
+    events = [r["event"] for r in rows]
+    assert "timeout" in events                      # an untrained robot times out within 10 s
+    buf = torch.load(tmp_path / timeouts / "resume.pt", weights_only=False)["buffer"]
+    assert buf["size"] == sum(int(r["steps"]) for r in rows)
+    ends = np.cumsum([int(r["steps"]) for r in rows]) - 1
+    done = buf["done"]
+    expected = [e != "timeout" or timeouts == "terminal" for e in events]
+    assert [bool(done[i]) for i in ends] == expected
+    assert done.sum() == sum(expected)
+    cfg = json.loads((tmp_path / timeouts / "config.json").read_text())
+    assert cfg["options"]["timeouts"] == timeouts
+
+
 def test_cli_rejects_bad_options(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--episodes", "0", "--out", str(tmp_path / "x"), "--no-progress"])
@@ -102,6 +123,9 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
         main(["--intrinsic-cap", "-0.01", "--out", str(tmp_path / "z"), "--no-progress"])
     assert "intrinsic_cap must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "z").exists()
+    with pytest.raises(SystemExit):
+        main(["--timeouts", "never", "--out", str(tmp_path / "w"), "--no-progress"])
+    assert "--timeouts" in capsys.readouterr().err
 
 
 def test_learning_on_an_empty_floor_raises_the_success_rate(tmp_path, scenario_file):
@@ -126,7 +150,7 @@ def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, 
     st = torch.load(path, weights_only=False)
     del st["run_config"]["options"]["centre_intrinsic"], st["run_config"]["train"]["centre_intrinsic"]
     del st["run_config"]["options"]["intrinsic_cap"], st["run_config"]["train"]["intrinsic_cap"]
-    del st["learner"]["intrinsic_mean_ema"]
+    del st["learner"]["intrinsic_mean_ema"], st["run_config"]["options"]["timeouts"]
     torch.save(st, path)
     with pytest.raises(ValueError, match="centre_intrinsic"):
         train(_tiny(tmp_path, sc, "old", episodes=4, resume=True))
