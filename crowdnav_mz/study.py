@@ -57,12 +57,17 @@ def describe(robot) -> dict[str, Any]:
 
 
 def embedding_study(refs: Sequence[str], scenario: str = "complex", episodes: int = 1000,
-                    first_seed: int = 0, workers: int = 1, progress: bool = True) -> list[dict[str, Any]]:
+                    first_seed: int = 0, workers: int = 1, progress: bool = True,
+                    compile: bool = False) -> list[dict[str, Any]]:
     from crowdnav_mz.evaluate import evaluate
 
+    if compile and workers > 1:
+        raise ValueError("compile and workers > 1 do not combine (a compiled robot stays in its process)")
     out = []
     for ref in refs:
         robot = load_robot(ref)
+        if compile:
+            robot.learner.compile()
         s = evaluate(robot, scenario, None, episodes, first_seed, progress=progress,
                      workers=workers)["summary"]
         out.append({"ref": ref, "name": robot.name, **describe(robot), "summary": s})
@@ -171,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episodes", type=int, default=1000, help="test episodes per robot")
     e.add_argument("--first-seed", type=int, default=0, help="first test seed")
     e.add_argument("--workers", type=int, default=1, help="evaluation processes")
+    e.add_argument("--compile", action="store_true",
+                   help="run each planner through torch.compile (faster decisions after a short compile)")
     e.add_argument("--out", default="embedding_study.png", help="bar chart PNG")
     e.add_argument("--json", default=None, help="write the summaries as JSON here")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -182,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
 
         torch.set_num_threads(1)
         rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
-                               progress=not a.no_progress)
+                               progress=not a.no_progress, compile=a.compile)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     print(format_table(rows))

@@ -69,3 +69,6 @@ def test_command_evaluates_runs_and_writes_the_chart(tmp_path, scenario_file, ca
     with pytest.raises(SystemExit):
         study.main(["embedding", str(tmp_path / "nothing"), "--no-progress"])
     assert "neither a run directory" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        study.main(["embedding", str(tmp_path / "hyp"), "--compile", "--workers", "2", "--no-progress"])
+    assert "do not combine" in capsys.readouterr().err
