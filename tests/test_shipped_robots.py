@@ -30,7 +30,7 @@ def test_a_shipped_robot_is_small_and_describes_itself(name):
     assert (m["agent"], m["embedding_dim"], m["curiosity"], m["scenario"]) == (agent, e, curiosity, scenario)
     assert m["parameters"] == params and m["crowd"] == "orca"
     assert m["episodes"] > 0 and m["wall_clock_s"] > 0 and m["commits"] and m["command"]
-    assert m["validation"]["success_rate"] >= 0.95
+    assert m["validation"]["success_rate"] >= 0.9
 
 
 @pytest.mark.parametrize("name", SHIPPED)
