@@ -6,7 +6,8 @@ module and their optimisers, and does one training step on a batch of real trans
 * **Double DQN, 1-step, MSE.** ``y = r + r_int + γ̄ (1 − done) Q_target(s', argmax_a Q(s', a))``
   with ``γ̄ = γ^(dt·v_pref)`` (γ = 0.9 per second). ``done`` is true for collisions and
   successes; a time-out truncates by default, so its last transition bootstraps (the trainer's
-  ``--timeouts terminal`` stores it as terminal with reward 0, as the reference does).
+  ``--timeouts terminal`` stores it as terminal — nothing bootstraps past it, and no time-out
+  penalty is added — as the reference's trainer does).
 * **Simulated transitions (SG-D3QN).** Each sampled state is also rolled one step with its
   top-5 actions under Q, with the humans' true next states and the analytic reward of
   :mod:`crowdnav_mz.agents.planning`; their TD error is added as a second loss term of equal

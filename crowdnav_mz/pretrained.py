@@ -160,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.cmd == "list":
         for n in available():
             m = manifest(n)
-            print(f"{n}: {m['agent']} E={m['embedding_dim']} curiosity={m['curiosity']} trained on"
+            head = f"E={m['embedding_dim']}" if m["embedding_dim"] is not None else "dueling-128 head"
+            print(f"{n}: {m['agent']} {head} curiosity={m['curiosity']} trained on"
                   f" {m['scenario']} ({m['crowd']}), {m['episodes']} episodes,"
                   f" {m['wall_clock_s'] / 60:.1f} min, {m['parameters']:,} parameters")
         return 0

@@ -337,8 +337,9 @@ def main(argv: list[str] | None = None) -> int:
                         " (default: no cap, the reference's scale)")
     p.add_argument("--timeouts", default=d.timeouts, choices=["truncate", "terminal"],
                    help="how a timed-out episode's last transition enters the replay: 'truncate'"
-                        " bootstraps it (default), 'terminal' ends it with reward 0 as the"
-                        " reference's trainer does, so hovering short of the goal is worth 0")
+                        " bootstraps it (default), 'terminal' stores it as terminal (its step"
+                        " reward, no bootstrap, no time-out penalty) as the reference's trainer"
+                        " does, so hovering short of the goal until the time-out is worth nothing")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=d.compile,
                    help="run the training step and the planner through torch.compile (default on;"
