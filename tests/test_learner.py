@@ -175,28 +175,39 @@ def test_update_is_finite_and_fills_every_loss():
         assert any(not torch.equal(a, b) for a, b in zip(before, learner.q.parameters()))
 
 
+def _filled_buffer(steps=200):
+    env = RobotEnv("simple", split="train")
+    buf = ReplayBuffer(500, env.observation_space.shape[0])
+    for o, a, r, term, n, _ in _transitions(steps=steps):
+        buf.add(o, a, r, term, n)
+    return buf
+
+
+def _learner_with_constant_bonus(bonus, **train):
+    """An E = 2 Hyp²Nav learner (seed 0) whose HyperCuriosity still trains but pays ``bonus`` on
+    every real and simulated transition."""
+    torch.manual_seed(0)
+    learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
+                          TrainConfig(batch_size=32, **train))
+    original = learner.curiosity.loss_and_rewards
+
+    def constant(*args):
+        loss, r_real, r_sim = original(*args)
+        return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
+
+    learner.curiosity.loss_and_rewards = constant
+    return learner
+
+
 def test_centred_intrinsic_reward_pays_nothing_for_staying_in_the_episode():
     """A constant intrinsic bonus on every transition is pure reward for not ending the episode;
     centred (the default) it leaves the TD targets as they are without curiosity, raw it shifts
     them. The logged intrinsic reward is the raw mean either way."""
-    env = RobotEnv("simple", split="train")
-    buf = ReplayBuffer(500, env.observation_space.shape[0])
-    for o, a, r, term, n, _ in _transitions(steps=200):
-        buf.add(o, a, r, term, n)
+    buf = _filled_buffer()
 
     def td_with_constant_bonus(bonus, centre):
-        torch.manual_seed(0)
-        learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
-                              TrainConfig(batch_size=32, centre_intrinsic=centre))
-        original = learner.curiosity.loss_and_rewards
-
-        def constant(*args):
-            loss, r_real, r_sim = original(*args)
-            return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
-
-        learner.curiosity.loss_and_rewards = constant
-        losses = learner.update(buf.sample(np.random.default_rng(0), 32))
-        return losses
+        learner = _learner_with_constant_bonus(bonus, centre_intrinsic=centre)
+        return learner.update(buf.sample(np.random.default_rng(0), 32))
 
     plain = td_with_constant_bonus(0.0, True)
     centred = td_with_constant_bonus(0.5, True)
@@ -212,25 +223,10 @@ def test_intrinsic_cap_scales_the_bonus_to_its_running_mean():
     targets times c / m: a raw bonus of 0.5 with m = 0.5 and c = 0.1 trains exactly as an uncapped
     bonus of 0.1. The running mean starts at the first batch's raw mean and moves by 1 % a step,
     and it travels with the training state."""
-    env = RobotEnv("simple", split="train")
-    buf = ReplayBuffer(500, env.observation_space.shape[0])
-    for o, a, r, term, n, _ in _transitions(steps=200):
-        buf.add(o, a, r, term, n)
-
     def learner_with_constant_bonus(bonus, cap):
-        torch.manual_seed(0)
-        learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
-                              TrainConfig(batch_size=32, centre_intrinsic=False, intrinsic_cap=cap))
-        original = learner.curiosity.loss_and_rewards
+        return _learner_with_constant_bonus(bonus, centre_intrinsic=False, intrinsic_cap=cap)
 
-        def constant(*args):
-            loss, r_real, r_sim = original(*args)
-            return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
-
-        learner.curiosity.loss_and_rewards = constant
-        return learner
-
-    batch = buf.sample(np.random.default_rng(0), 32)
+    batch = _filled_buffer().sample(np.random.default_rng(0), 32)
     capped = learner_with_constant_bonus(0.5, 0.1)
     assert capped.intrinsic_scale() == 1.0                 # no running mean yet
     capped.intrinsic_mean_ema = 0.5
