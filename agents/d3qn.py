@@ -31,6 +31,10 @@ module and their optimisers, and does one training step on a batch of real trans
   HyperCuriosity pays about 0.005 per step at E = 2 and 0.015–0.05 at E = 128, as large as the
   goal-progress reward of a step (0.2·0.25 m); ``docs/design.md`` has the runs.
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
+* **Two threads** (``parallel``, the trainer's ``--threads 2``): the curiosity module's and the
+  predictor's parts of a step (their forward and backward passes and the curiosity features of
+  the simulated next states) run on a worker thread while Q's part is computed; they share no
+  parameters, so the result is the sequential one, bit for bit with one torch thread each.
 
 :class:`D3QNRobot` acts with depth-1, width-10 planning: the 10 actions of highest Q are
 re-scored as ``(r̂ + γ̄ (1 − donê) max_a' Q(ŝ', a') + Q(s, a)) / 2``, ``ŝ'`` and ``r̂`` from the
@@ -148,11 +152,12 @@ class ReplayBuffer:
         return buf
 
 
-def _compiled(fn, owner: Any, slot: str):
-    """``torch.compile(fn)`` that, if compiling fails on its first call (a dynamo/inductor error,
-    a C++ compiler error or a missing compiler), warns, puts the eager function back in
-    ``owner.slot`` and returns its result. Errors of the function itself propagate unchanged."""
-    compiled = torch.compile(fn, dynamic=False)
+def _compiled(fn, owner: Any, slot: str, options: dict | None = None):
+    """``torch.compile(fn)`` (with inductor ``options``) that, if compiling fails on its first
+    call (a dynamo/inductor error, a C++ compiler error or a missing compiler), warns, puts the
+    eager function back in ``owner.slot`` and returns its result. Errors of the function itself
+    propagate unchanged."""
+    compiled = torch.compile(fn, dynamic=False, options=options)
     eager = getattr(owner, slot)
 
     def first_call(*args):
@@ -200,9 +205,15 @@ class D3QNLearner:
         self.curiosity_opt = torch.optim.Adam(trainable, lr=train.curiosity_lr, fused=True) if trainable else None
         self.updates = 0
         self.intrinsic_mean_ema: float | None = None   # for intrinsic_cap
-        self._loss_fn = self._losses
+        self._front_fn, self._next_fn, self._td_fn = self._front, self._next, self._td
+        self._cur_fn, self._sim_features_fn = self._curiosity_real, self._sim_features
+        self._pred_fn = self._predictor_loss
         self._plan_fn = self._plan_eager
         self.compiled = False
+        self.parallel = False
+        """Run the curiosity half of each step on a worker thread (see :meth:`update`)."""
+        self._warm = False
+        self._worker = None
 
     # ------------------------------------------------------------------------- sizes
     def parameter_counts(self) -> dict[str, int]:
@@ -236,7 +247,11 @@ class D3QNLearner:
         # dynamo keeps one compiled variant per (learner, input shape) on the same code object;
         # its default limit of 8 is reached by a few learners evaluated at a few crowd sizes.
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 64)
-        self._loss_fn = _compiled(self._losses, self, "_loss_fn")
+        # cpp_wrapper: each compiled graph runs as one C++ function that releases the GIL, so the
+        # two halves of a parallel step really run side by side (with inductor's default Python
+        # wrapper they serialise on the GIL); the kernels are the same.
+        for slot in ("_front_fn", "_next_fn", "_td_fn", "_cur_fn", "_sim_features_fn", "_pred_fn"):
+            setattr(self, slot, _compiled(getattr(self, slot), self, slot, {"cpp_wrapper": True}))
         self._plan_fn = _compiled(self._plan_no_grad, self, "_plan_fn")
 
     # ----------------------------------------------------------------------- acting
@@ -273,25 +288,46 @@ class D3QNLearner:
 
     # --------------------------------------------------------------------- learning
     def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
-        """One training step on a batch of real transitions; returns the losses."""
-        obs = batch["obs"]
+        """One training step on a batch of real transitions; returns the losses.
+
+        The step has two halves with disjoint parameters: the learned curiosity module's part
+        (its loss, backward pass and intrinsic rewards on the real transitions, then its features
+        of the simulated next states) and everything else (Q on the batch, the simulated
+        transitions, online and target Q on all next states, the predictor; then the targets
+        and one backward pass for Q and the predictor). With ``parallel`` set the curiosity part
+        runs on a worker thread while the rest is computed (from the second step on: the first
+        one compiles); the arithmetic is the same either way, so the results are identical."""
+        obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
         has_humans = obs.shape[1] > ROBOT_DIM
-        total, real_loss, sim_loss, pred_loss, cur_loss, intrinsic = self._loss_fn(
-            obs, batch["action"], batch["reward"], batch["done"], batch["next_obs"],
-            torch.tensor(self.intrinsic_scale()))
-        # The three losses have disjoint parameters: one backward pass serves all three.
         learned = self.curiosity_opt is not None
         self.q_opt.zero_grad(set_to_none=True)
         self.predictor_opt.zero_grad(set_to_none=True)
         if learned:
             self.curiosity_opt.zero_grad(set_to_none=True)
-        total.backward()
+            curiosity_half = self._run_beside(self._curiosity_step, obs, action, next_obs)
+        q_all, humans_next, sim_action, sim_next, all_next, all_reward, all_done = self._front_fn(
+            obs, action, reward, done, next_obs)
+        sim_features = None
+        if learned and sim_next is not None:
+            sim_half = self._run_beside(self._sim_features_fn, sim_next)
+        if has_humans:
+            predictor_half = self._run_beside(self._predictor_step, obs, humans_next)
+        q_next, other_intrinsic = self._next_fn(obs, action, all_next, sim_action)
+        cur_loss, r_real, phi = curiosity_half() if learned else (torch.zeros(()), None, None)
+        if learned and sim_next is not None:
+            sim_features = sim_half()
+        loss, real_loss, sim_loss, intrinsic = self._td_fn(
+            q_all, action, sim_action, all_reward, all_done, q_next, r_real, phi, sim_features,
+            other_intrinsic, torch.tensor(self.intrinsic_scale()))
+        loss.backward()
         self.q_opt.step()
+        pred_loss = predictor_half() if has_humans else torch.zeros(())
         if has_humans:
             self.predictor_opt.step()
         if learned:
             self.curiosity_opt.step()
         self.updates += 1
+        self._warm = True
         if self.curiosity is not None and self.train_config.intrinsic_cap is not None:
             m = intrinsic.item()
             self.intrinsic_mean_ema = m if self.intrinsic_mean_ema is None else (
@@ -299,6 +335,44 @@ class D3QNLearner:
         return {"td": real_loss.item(), "td_simulated": sim_loss.item(),
                 "predictor": pred_loss.item(), "curiosity": cur_loss.item(),
                 "intrinsic_reward": intrinsic.item()}
+
+    def _run_beside(self, fn, *args):
+        """Start ``fn(*args)`` on the worker thread (``parallel``, after the first step, whose
+        calls compile) or run it now; returns a function that gives its result. The worker runs
+        its jobs in the order they were started."""
+        if self.parallel and self._warm:
+            if self._worker is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                n = torch.get_num_threads()
+                self._worker = ThreadPoolExecutor(1, thread_name_prefix="d3qn-curiosity",
+                                                  initializer=torch.set_num_threads, initargs=(n,))
+            return self._worker.submit(fn, *args).result
+        out = fn(*args)
+        return lambda: out
+
+    def _curiosity_step(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The curiosity half: loss on the real transitions and its backward pass; returns the
+        loss, the real transitions' intrinsic rewards and ``φ(obs)`` (both detached)."""
+        loss, rewards, phi = self._cur_fn(obs, action, next_obs)
+        loss.backward()
+        return loss.detach(), rewards, phi
+
+    def _curiosity_real(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        return self.curiosity.real_step(obs, action, next_obs)
+
+    def _predictor_step(self, obs: Tensor, humans_next: Tensor) -> Tensor:
+        """The predictor's loss on the humans' true next states and its backward pass."""
+        loss = self._pred_fn(obs, humans_next)
+        loss.backward()
+        return loss.detach()
+
+    def _predictor_loss(self, obs: Tensor, humans_next: Tensor) -> Tensor:
+        return F.mse_loss(self.predictor(obs), humans_next)
+
+    def _sim_features(self, sim_next: Tensor) -> Tensor:
+        with torch.no_grad():
+            return self.curiosity.features(sim_next)
 
     def intrinsic_scale(self) -> float:
         """The factor applied to the intrinsic rewards of the next step: ``min(1, cap / m)`` with
@@ -308,66 +382,73 @@ class D3QNLearner:
             return 1.0
         return cap / m
 
-    def _losses(self, obs: Tensor, action: Tensor, reward: Tensor, done: Tensor, next_obs: Tensor,
-                intrinsic_scale: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """The summed loss of a step and its parts (TD on real and simulated transitions,
-        predictor, curiosity) and the raw mean intrinsic reward of the real transitions
-        (``intrinsic_scale`` multiplies the intrinsic rewards that enter the targets)."""
-        tc = self.train_config
-        b = obs.shape[0]
-        la = self.lookahead
+    def _front(self, obs: Tensor, action: Tensor, reward: Tensor, done: Tensor, next_obs: Tensor):
+        """Q on the batch (with gradients), the humans' true next states and the simulated
+        transitions: each state's top-``simulated_width`` actions under Q rolled one step."""
+        la, k, b = self.lookahead, self.train_config.simulated_width, obs.shape[0]
         humans_next = la.previous_frame_humans(obs, action, next_obs)
-
         q_all = self.q(obs)
-        k = tc.simulated_width
-        cur = self.curiosity
-        learned = self.curiosity_opt is not None
-        cur_loss = torch.zeros(())
-        with torch.no_grad():
-            rows = torch.arange(b)
-            all_next, all_reward, all_done = next_obs, reward, done
-            if k:
+        sim_action = sim_next = None
+        all_next, all_reward, all_done = next_obs, reward, done
+        if k:
+            with torch.no_grad():
                 sim_action = q_all.detach().topk(k, dim=-1).indices.reshape(-1)   # (B·k,)
-                sim_index = rows.repeat_interleave(k)
-                sim_obs = obs[sim_index]
-                sim_next = la.next_observation(sim_obs, sim_action, humans_next[sim_index])
-                sim_reward, sim_done = la.estimate_reward(sim_obs, sim_action, humans_next[sim_index])
+                sim_index = torch.arange(b).repeat_interleave(k)
+                sim_obs, sim_humans = obs[sim_index], humans_next[sim_index]
+                sim_next = la.next_observation(sim_obs, sim_action, sim_humans)
+                sim_reward, sim_done = la.estimate_reward(sim_obs, sim_action, sim_humans)
                 all_next = torch.cat([next_obs, sim_next])
                 all_reward = torch.cat([reward, sim_reward])
                 all_done = torch.cat([done, sim_done.float()])
-        # Intrinsic rewards, fresh for this batch (real and simulated transitions).
-        if learned:
-            cur_loss, r_real, r_sim = cur.loss_and_rewards(
-                obs, action, next_obs, *((sim_index, sim_action, sim_next) if k else (None,) * 3))
-            intrinsic = torch.cat([r_real, r_sim]) if k else r_real
-        elif cur is not None:
-            index = torch.cat([rows, sim_index]) if k else None
-            acts = torch.cat([action, sim_action]) if k else action
-            intrinsic = cur.intrinsic_reward(obs, acts, all_next, index)
-        else:
-            intrinsic = torch.zeros_like(all_reward)
-        raw_mean = intrinsic[:b].mean()
-        intrinsic = intrinsic * intrinsic_scale
-        if tc.centre_intrinsic and cur is not None:
-            intrinsic = intrinsic - intrinsic.mean()
+        return q_all, humans_next, sim_action, sim_next, all_next, all_reward, all_done
+
+    def _next(self, obs: Tensor, action: Tensor, all_next: Tensor, sim_action: Tensor | None):
+        """Double-DQN next values of all (real and simulated) next states and an unlearned
+        curiosity's intrinsic rewards (RE3)."""
+        cur, learned = self.curiosity, self.curiosity_opt is not None
+        other = None
         with torch.no_grad():
             best_next = self.q(all_next).argmax(-1)
             q_next = _q_select(self.q_target(all_next), best_next)
+            if cur is not None and not learned:
+                b, k = obs.shape[0], self.train_config.simulated_width
+                rows = torch.arange(b)
+                index = torch.cat([rows, rows.repeat_interleave(k)]) if k else None
+                acts = torch.cat([action, sim_action]) if k else action
+                other = cur.intrinsic_reward(obs, acts, all_next, index)
+        return q_next, other
+
+    def _td(self, q_all: Tensor, action: Tensor, sim_action: Tensor | None, all_reward: Tensor,
+            all_done: Tensor, q_next: Tensor, r_real: Tensor | None, phi: Tensor | None,
+            sim_features: Tensor | None, other_intrinsic: Tensor | None,
+            intrinsic_scale: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The targets and the TD loss (real plus simulated transitions), its two parts and the
+        raw mean intrinsic reward of the real transitions
+        (``intrinsic_scale`` multiplies the intrinsic rewards that enter the targets)."""
+        tc, b = self.train_config, q_all.shape[0]
+        k = tc.simulated_width
+        with torch.no_grad():
+            if r_real is not None:           # learned curiosity: fresh rewards of this batch
+                intrinsic = r_real
+                if k:
+                    start = phi[torch.arange(b).repeat_interleave(k)]
+                    intrinsic = torch.cat([r_real, self.curiosity.extra_rewards(start, sim_action, sim_features)])
+            elif other_intrinsic is not None:
+                intrinsic = other_intrinsic
+            else:
+                intrinsic = torch.zeros_like(all_reward)
+            raw_mean = intrinsic[:b].mean()
+            intrinsic = intrinsic * intrinsic_scale
+            if tc.centre_intrinsic and self.curiosity is not None:
+                intrinsic = intrinsic - intrinsic.mean()
             target = all_reward + intrinsic + self.gamma_bar * (1.0 - all_done) * q_next
-        q_taken = _q_select(q_all, action)
-        real_loss = F.mse_loss(q_taken, target[:b])
+        real_loss = F.mse_loss(_q_select(q_all, action), target[:b])
         loss = real_loss
         sim_loss = torch.zeros(())
         if k:
-            q_sim = q_all.gather(1, sim_action.reshape(b, k)).reshape(-1)
-            sim_loss = F.mse_loss(q_sim, target[b:])
+            sim_loss = F.mse_loss(q_all.gather(1, sim_action.reshape(b, k)).reshape(-1), target[b:])
             loss = real_loss + sim_loss
-        pred_loss = torch.zeros(())
-        if humans_next.shape[1]:
-            pred_loss = F.mse_loss(self.predictor(obs), humans_next)
-        total = loss + pred_loss + cur_loss
-        return (total, real_loss.detach(), sim_loss.detach(), pred_loss.detach(),
-                cur_loss.detach(), raw_mean.detach())
+        return loss, real_loss.detach(), sim_loss.detach(), raw_mean
 
     def update_target(self) -> None:
         self.q_target.load_state_dict(self.q.state_dict())

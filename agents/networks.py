@@ -323,22 +323,34 @@ class _LearnedCuriosity(nn.Module):
     def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
         return self.loss_and_rewards(obs, action, next_obs)[0]
 
-    def loss_and_rewards(self, obs: Tensor, action: Tensor, next_obs: Tensor,
-                         extra_index: Tensor | None = None, extra_action: Tensor | None = None,
-                         extra_next: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor | None]:
+    def real_step(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """The training loss on the real transitions, their intrinsic rewards (from the same
-        forward pass, before the update) and, for extra transitions that start from
-        ``obs[extra_index]`` (the simulated ones), theirs."""
+        forward pass, before the update) and the features ``φ(obs)`` (detached: the start points
+        of :meth:`extra_rewards`)."""
         phi, phi_next = self._both(obs, next_obs)
         err = self.error(phi_next, self.predict(phi, action))
         ce = F.cross_entropy(self.inverse_logits(phi, phi_next), action)
         loss = (1 - self.beta) * ce + self.beta * err.mean()
+        return loss, self.eta * err.detach(), phi.detach()
+
+    @torch.no_grad()
+    def extra_rewards(self, phi: Tensor, action: Tensor, phi_next: Tensor) -> Tensor:
+        """``η·err`` of transitions given by their features: from ``phi`` under ``action`` to
+        ``phi_next`` (the simulated transitions: ``phi`` rows of :meth:`real_step`, ``phi_next``
+        from :meth:`features`)."""
+        return self.eta * self.error(phi_next, self.predict(phi, action))
+
+    def loss_and_rewards(self, obs: Tensor, action: Tensor, next_obs: Tensor,
+                         extra_index: Tensor | None = None, extra_action: Tensor | None = None,
+                         extra_next: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor | None]:
+        """:meth:`real_step`'s loss and rewards and, for extra transitions that start from
+        ``obs[extra_index]`` (the simulated ones), theirs."""
+        loss, rewards, phi = self.real_step(obs, action, next_obs)
         extra = None
         if extra_next is not None:
             with torch.no_grad():
-                start = phi.detach()[extra_index]
-                extra = self.eta * self.error(self.features(extra_next), self.predict(start, extra_action))
-        return loss, self.eta * err.detach(), extra
+                extra = self.extra_rewards(phi[extra_index], extra_action, self.features(extra_next))
+        return loss, rewards, extra
 
 
 class HyperCuriosity(_LearnedCuriosity):

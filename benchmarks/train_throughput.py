@@ -6,10 +6,13 @@ Rerun:
   transitions, HyperCuriosity) and reports episodes and gradient steps per minute once the
   replay holds a batch, the seconds per episode spent acting (environment + planning) and
   learning, and the hours the full 10,000-episode recipe would take at that rate. Side by side,
-  ``update_ms`` is one compiled gradient step (``--compile``, the trainer's default),
-  ``eager_update_ms`` the same step uncompiled, and ``reference_style_update_ms`` uncompiled
-  with the attention computed the way the reference code does (plain torch, materialised pair
-  tensor); ``ratio`` is reference-style over compiled.
+  ``update_ms`` is one compiled gradient step as the trainer runs it with ``--threads 2`` (the
+  default: compiled, the curiosity and predictor parts on a second thread),
+  ``sequential_update_ms`` the same compiled step on one thread (``--threads 1``),
+  ``eager_update_ms`` the step uncompiled on one thread, and ``reference_style_update_ms``
+  uncompiled with the attention computed the way the reference code does (plain torch,
+  materialised pair tensor); ``ratio`` is reference-style over ``update_ms``. The four are
+  timed in rounds, one after the other, so that a slow spell of the machine hits all of them.
   ``python benchmarks/train_throughput.py --run runs/DIR`` — summarise a finished (or running)
   run: validation success rate and average return against wall-clock minutes, and the minutes
   until the validation success rate first reached 95 %.
@@ -55,9 +58,10 @@ def summarise_run(run: Path) -> dict:
             "episode_at_95pct": reach["episode"] if reach else None}
 
 
-def time_updates(scenario: str, n: int = 20) -> tuple[float, float]:
-    """Median ms of one gradient step: compiled (what training runs), eager with the fused
-    attention kernels, and eager with the reference-style torch attention."""
+def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> tuple[float, ...]:
+    """Median ms of one gradient step: compiled as the trainer runs it with ``threads``,
+    compiled on one thread, eager with the fused attention kernels, and eager with the
+    reference-style torch attention."""
     import numpy as np
     import torch
 
@@ -74,27 +78,31 @@ def time_updates(scenario: str, n: int = 20) -> tuple[float, float]:
         nxt, r, term, trunc, _ = env.step(a)
         buf.add(obs, a, r, term, nxt)
         obs = nxt if not (term or trunc) else env.reset()[0]
-    torch.manual_seed(0)
-    eager = D3QNLearner()
-    torch.manual_seed(0)
-    compiled = D3QNLearner()
-    compiled.compile()
-    compiled.update(buf.sample(rng, 100))              # compiles
-    out = []
-    for learner, fused in ((compiled, True), (eager, True), (eager, False)):
-        networks.FUSED_ATTENTION = fused
-        try:
-            times = []
-            for k in range(n + 3):
-                batch = buf.sample(rng, 100)
-                t = time.perf_counter()
-                learner.update(batch)
-                if k >= 3:
-                    times.append(time.perf_counter() - t)
-        finally:
-            networks.FUSED_ATTENTION = True
-        out.append(1e3 * statistics.median(times))
-    return tuple(out)
+    torch.set_num_threads(max(1, threads // 2))         # as the trainer sets it
+    learners = []
+    for compiled, parallel in ((True, threads >= 2), (True, False), (False, False)):
+        torch.manual_seed(0)
+        learner = D3QNLearner()
+        learner.parallel = parallel
+        if compiled:
+            learner.compile()
+        learner.update(buf.sample(rng, 100))          # compiles
+        learners.append(learner)
+    times: list[list[float]] = [[], [], [], []]
+    for _ in range(rounds):
+        for i, (learner, fused) in enumerate(((learners[0], True), (learners[1], True),
+                                              (learners[2], True), (learners[2], False))):
+            networks.FUSED_ATTENTION = fused
+            try:
+                for k in range(n + 3):
+                    batch = buf.sample(rng, 100)
+                    t = time.perf_counter()
+                    learner.update(batch)
+                    if k >= 3:
+                        times[i].append(time.perf_counter() - t)
+            finally:
+                networks.FUSED_ATTENTION = True
+    return tuple(1e3 * statistics.median(t) for t in times)
 
 
 def timed_run(scenario: str, episodes: int, threads: int) -> dict:
@@ -132,13 +140,10 @@ def main() -> None:
     if a.run:
         print(json.dumps(summarise_run(Path(a.run)), indent=1))
         return
-    import torch
-
-    torch.set_num_threads(a.threads)
-    ours, eager, ref = time_updates(a.scenario)
+    ours, sequential, eager, ref = time_updates(a.scenario, a.threads)
     rec = {"benchmark": "train_throughput", "scenario": a.scenario, "recipe": "hyp2nav E=2 hyper",
-           "update_ms": ours, "eager_update_ms": eager, "reference_style_update_ms": ref,
-           "ratio": ref / ours,
+           "update_ms": ours, "sequential_update_ms": sequential, "eager_update_ms": eager,
+           "reference_style_update_ms": ref, "ratio": ref / ours,
            **timed_run(a.scenario, a.episodes, a.threads), "threads": a.threads,
            "machine": platform.processor() or platform.machine()}
     print(json.dumps(rec, indent=1))

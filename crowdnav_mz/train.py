@@ -23,6 +23,12 @@ Output directory ``--out``:
 
 All files are written atomically. The same ``--seed`` (and ``--threads``) gives the same run, and
 a run killed and resumed ends with the same weights as one left alone.
+
+``--threads N`` (default 2): with N ≥ 2 the curiosity module's and the state predictor's parts of
+each gradient step run on a second thread beside the Q network's part
+(:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.update`), and each of the two threads uses N // 2
+torch threads; with N = 1 everything runs on one. The arithmetic is the same, so ``--threads 1``,
+2 and 3 give the same run.
 """
 
 from __future__ import annotations
@@ -135,7 +141,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.wrappers import RobotEnv
 
     _check_options(o)
-    torch.set_num_threads(o.threads)
+    torch.set_num_threads(max(1, o.threads // 2))
     scenario = load_scenario(o.scenario)
     if scenario.robot.kinematics != "unicycle":
         raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {scenario.name!r}"
@@ -155,6 +161,7 @@ def train(o: Options) -> dict[str, Any]:
     torch.manual_seed(o.seed)
     learner = D3QNLearner(mc, tc, time_step_s=scenario.time_step_s, v_pref=scenario.robot.v_pref_mps,
                           reward_weights=scenario.reward)
+    learner.parallel = o.threads >= 2
     if o.compile:
         learner.compile()
     env = RobotEnv(scenario, humans=o.humans, split="train")
@@ -340,7 +347,10 @@ def main(argv: list[str] | None = None) -> int:
                         " bootstraps it (default), 'terminal' stores it as terminal (its step"
                         " reward, no bootstrap, no time-out penalty) as the reference's trainer"
                         " does, so hovering short of the goal until the time-out is worth nothing")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
+    p.add_argument("--threads", type=int, default=d.threads,
+                   help="CPU threads: 2 or more run the curiosity and predictor parts of each"
+                        " gradient step beside the Q part, each with threads // 2 torch threads"
+                        " (the same results as 1)")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=d.compile,
                    help="run the training step and the planner through torch.compile (default on;"
                         " the first episodes wait about a minute for it)")

@@ -189,13 +189,15 @@ def _learner_with_constant_bonus(bonus, **train):
     torch.manual_seed(0)
     learner = D3QNLearner(ModelConfig(agent="hyp2nav", embedding_dim=2, curiosity="hyper"),
                           TrainConfig(batch_size=32, **train))
-    original = learner.curiosity.loss_and_rewards
+    cur = learner.curiosity
+    real_step, extra_rewards = cur.real_step, cur.extra_rewards
 
-    def constant(*args):
-        loss, r_real, r_sim = original(*args)
-        return loss, torch.full_like(r_real, bonus), torch.full_like(r_sim, bonus)
+    def constant_real(*args):
+        loss, r_real, phi = real_step(*args)
+        return loss, torch.full_like(r_real, bonus), phi
 
-    learner.curiosity.loss_and_rewards = constant
+    cur.real_step = constant_real
+    cur.extra_rewards = lambda *args: torch.full_like(extra_rewards(*args), bonus)
     return learner
 
 
@@ -352,7 +354,8 @@ def _replay(steps=300):
 
 def test_compiled_step_and_planner_match_eager_mode():
     """torch.compile changes the kernels, not the mathematics: the same losses, the same updated
-    weights and the same planned actions as eager mode, to float32 rounding."""
+    weights and the same planned actions as eager mode, to float32 rounding (the compiled step
+    running its two halves on two threads)."""
     buf = _replay()
     learners = []
     for compiled in (False, True):
@@ -360,6 +363,7 @@ def test_compiled_step_and_planner_match_eager_mode():
         learner = D3QNLearner(ModelConfig(), TrainConfig(batch_size=32))
         if compiled:
             learner.compile()
+            learner.parallel = True                    # from its second step on, on two threads
         learners.append(learner)
     eager, comp = learners
     rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
@@ -367,7 +371,9 @@ def test_compiled_step_and_planner_match_eager_mode():
         la, lb = eager.update(buf.sample(rng_a, 32)), comp.update(buf.sample(rng_b, 32))
         for k in la:
             assert lb[k] == pytest.approx(la[k], rel=1e-3, abs=1e-6), k
-    assert comp._loss_fn is not comp._losses          # compiled, not fallen back to eager
+    for slot, eager_fn in (("_front_fn", comp._front), ("_next_fn", comp._next), ("_td_fn", comp._td),
+                           ("_cur_fn", comp._curiosity_real)):
+        assert getattr(comp, slot) != eager_fn, slot  # compiled, not fallen back to eager
     for pa, pb in zip(eager.q.parameters(), comp.q.parameters()):
         torch.testing.assert_close(pa, pb, atol=1e-4, rtol=1e-3)
     obs = torch.from_numpy(buf.obs[:40])
@@ -392,7 +398,7 @@ def test_a_failing_compiler_falls_back_to_eager_with_a_warning(monkeypatch):
     learner.compile()
     with pytest.warns(RuntimeWarning, match="torch.compile failed .*no C\\+\\+ compiler found"):
         losses = learner.update(buf.sample(np.random.default_rng(0), 16))
-    assert math.isfinite(losses["td"]) and learner._loss_fn == learner._losses
+    assert math.isfinite(losses["td"]) and learner._td_fn == learner._td and learner._cur_fn == learner._curiosity_real
     with pytest.warns(RuntimeWarning, match="torch.compile failed"):
         action = learner.plan(torch.from_numpy(buf.obs[:1]))
     assert action.shape == (1,) and learner._plan_fn == learner._plan_eager
@@ -408,3 +414,43 @@ def test_a_failing_compiler_falls_back_to_eager_with_a_warning(monkeypatch):
     bad["obs"] = bad["obs"][:, :-1]                     # not 9 + 5n columns
     with pytest.raises(ValueError, match="9 \\+ 5n entries"):
         other.update(bad)
+
+
+@pytest.mark.parametrize("curiosity", ["hyper", "icm"])
+def test_parallel_step_runs_curiosity_on_a_worker_and_changes_nothing(curiosity):
+    """With ``parallel`` the curiosity half of a step (from the second step on) runs on the
+    worker thread while the Q half is computed; losses and weights are bit-for-bit those of the
+    sequential step."""
+    import threading
+
+    buf = _replay()
+    learners, threads = [], []
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)                           # as the trainer runs each half
+    for parallel in (False, True):
+        torch.manual_seed(0)
+        learner = D3QNLearner(ModelConfig(curiosity=curiosity, agent="hyp2nav" if curiosity == "hyper" else "sgd3qn",
+                                          embedding_dim=2 if curiosity == "hyper" else None),
+                              TrainConfig(batch_size=32))
+        learner.parallel = parallel
+        step = learner._curiosity_step
+
+        def recorded(*args, step=step, learner=learner):
+            threads.append((learner.parallel, threading.current_thread().name))
+            return step(*args)
+
+        learner._curiosity_step = recorded
+        learners.append(learner)
+    seq, par = learners
+    rng_a, rng_b = np.random.default_rng(2), np.random.default_rng(2)
+    try:
+        for _ in range(3):
+            assert seq.update(buf.sample(rng_a, 32)) == par.update(buf.sample(rng_b, 32))
+    finally:
+        torch.set_num_threads(before)
+    for name in ("q", "predictor", "curiosity"):
+        for pa, pb in zip(getattr(seq, name).parameters(), getattr(par, name).parameters()):
+            assert torch.equal(pa, pb), name
+    on_worker = [name.startswith("d3qn-curiosity") for parallel, name in threads if parallel]
+    assert on_worker == [False, True, True]            # the first step (which compiles) runs inline
+    assert not any(name.startswith("d3qn-curiosity") for parallel, name in threads if not parallel)

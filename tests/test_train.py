@@ -84,6 +84,19 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path, scenario_file):
     assert not all(torch.equal(q["a"][k], q["c"][k]) for k in q["a"])
 
 
+def test_two_threads_give_the_run_of_one(tmp_path, scenario_file):
+    """``--threads 2`` runs half of every gradient step on a second thread; the run is the one
+    ``--threads 1`` gives, bit for bit."""
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    for name, threads in (("one", 1), ("two", 2)):
+        train(_tiny(tmp_path, sc, name, episodes=3, threads=threads))
+    nets = {n: load_checkpoint(tmp_path / n / "last.pt").learner.networks_state() for n in ("one", "two")}
+    for part in ("q", "predictor", "curiosity"):
+        one, two = nets["one"][part], nets["two"][part]
+        assert all(torch.equal(one[k], two[k]) for k in one), part
+    assert torch.get_num_threads() == 1              # two threads of one torch thread each
+
+
 def test_resume_refuses_changed_options(tmp_path, scenario_file):
     sc = scenario_file(FEW_HUMANS, "two_circle")
     train(_tiny(tmp_path, sc, "run", episodes=2))
