@@ -28,7 +28,7 @@ a run killed and resumed ends with the same weights as one left alone.
 each gradient step run on a second thread beside the Q network's part
 (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.update`), and each of the two threads uses N // 2
 torch threads; with N = 1 everything runs on one. The arithmetic is the same, so ``--threads 1``,
-2 and 3 give the same run.
+2 and 3 give the same run, and ``--resume`` may switch between them.
 """
 
 from __future__ import annotations
@@ -178,6 +178,9 @@ def train(o: Options) -> dict[str, Any]:
         st["run_config"]["options"].setdefault("intrinsic_cap", None)   # and before the cap
         st["run_config"]["train"].setdefault("intrinsic_cap", None)
         st["run_config"]["options"].setdefault("timeouts", "truncate")
+        saved_threads = st["run_config"]["options"].get("threads")
+        if saved_threads in (1, 2, 3) and o.threads in (1, 2, 3):   # one torch thread per half:
+            st["run_config"]["options"]["threads"] = o.threads      # the same arithmetic
         check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])

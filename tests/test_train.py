@@ -95,6 +95,12 @@ def test_two_threads_give_the_run_of_one(tmp_path, scenario_file):
         one, two = nets["one"][part], nets["two"][part]
         assert all(torch.equal(one[k], two[k]) for k in one), part
     assert torch.get_num_threads() == 1              # two threads of one torch thread each
+    train(_tiny(tmp_path, sc, "one", episodes=4, threads=2, resume=True))   # same arithmetic: allowed
+    try:
+        with pytest.raises(ValueError, match="threads"):
+            train(_tiny(tmp_path, sc, "one", episodes=5, threads=4, resume=True))
+    finally:
+        torch.set_num_threads(1)
 
 
 def test_resume_refuses_changed_options(tmp_path, scenario_file):
