@@ -11,8 +11,9 @@ Rerun:
   ``sequential_update_ms`` the same compiled step on one thread (``--threads 1``),
   ``eager_update_ms`` the step uncompiled on one thread, and ``reference_style_update_ms``
   uncompiled with the attention computed the way the reference code does (plain torch,
-  materialised pair tensor); ``ratio`` is reference-style over ``update_ms``. The four are
-  timed in rounds, one after the other, so that a slow spell of the machine hits all of them.
+  materialised pair tensor); ``ratio`` is reference-style over ``update_ms``. The two compiled
+  steps are timed in alternating rounds, then the two eager ones, so that a slow spell of the
+  machine hits both of a pair.
   ``python benchmarks/train_throughput.py --run runs/DIR`` — summarise a finished (or running)
   run: validation success rate and average return against wall-clock minutes, and the minutes
   until the validation success rate first reached 95 %.
@@ -88,20 +89,24 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
             learner.compile()
         learner.update(buf.sample(rng, 100))          # compiles
         learners.append(learner)
-    times: list[list[float]] = [[], [], [], []]
-    for _ in range(rounds):
-        for i, (learner, fused) in enumerate(((learners[0], True), (learners[1], True),
-                                              (learners[2], True), (learners[2], False))):
-            networks.FUSED_ATTENTION = fused
-            try:
-                for k in range(n + 3):
-                    batch = buf.sample(rng, 100)
-                    t = time.perf_counter()
-                    learner.update(batch)
-                    if k >= 3:
-                        times[i].append(time.perf_counter() - t)
-            finally:
-                networks.FUSED_ATTENTION = True
+    variants = ((learners[0], True), (learners[1], True), (learners[2], True), (learners[2], False))
+    times: list[list[float]] = [[] for _ in variants]
+    # The compiled pair first, then the eager pair: the eager step's numba kernels leave their
+    # worker threads spinning for a while, which slowed whatever was timed next by up to 1.7x.
+    for group in ((0, 1), (2, 3)):
+        for _ in range(rounds):
+            for i in group:
+                learner, fused = variants[i]
+                networks.FUSED_ATTENTION = fused
+                try:
+                    for k in range(n + 3):
+                        batch = buf.sample(rng, 100)
+                        t = time.perf_counter()
+                        learner.update(batch)
+                        if k >= 3:
+                            times[i].append(time.perf_counter() - t)
+                finally:
+                    networks.FUSED_ATTENTION = True
     return tuple(1e3 * statistics.median(t) for t in times)
 
 
