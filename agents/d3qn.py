@@ -290,13 +290,14 @@ class D3QNLearner:
     def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         """One training step on a batch of real transitions; returns the losses.
 
-        The step has two halves with disjoint parameters: the learned curiosity module's part
-        (its loss, backward pass and intrinsic rewards on the real transitions, then its features
-        of the simulated next states) and everything else (Q on the batch, the simulated
-        transitions, online and target Q on all next states, the predictor; then the targets
-        and one backward pass for Q and the predictor). With ``parallel`` set the curiosity part
-        runs on a worker thread while the rest is computed (from the second step on: the first
-        one compiles); the arithmetic is the same either way, so the results are identical."""
+        The step has two halves with disjoint parameters: the learned curiosity module's and the
+        predictor's part (the curiosity loss, backward pass and intrinsic rewards on the real
+        transitions, its features of the simulated next states, the predictor's loss and
+        backward pass) and Q's part (Q on the batch, the simulated transitions, online and target
+        Q on all next states, the targets, the TD losses and their backward pass). With
+        ``parallel`` set the first part runs on a worker thread while the second is computed
+        (from the second step on: the first one compiles); the arithmetic is the same either
+        way, so the results are identical."""
         obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
         has_humans = obs.shape[1] > ROBOT_DIM
         learned = self.curiosity_opt is not None
