@@ -214,6 +214,7 @@ class D3QNLearner:
         """Run the curiosity half of each step on a worker thread (see :meth:`update`)."""
         self._warm = False
         self._worker = None
+        self._pending: list = []
 
     # ------------------------------------------------------------------------- sizes
     def parameter_counts(self) -> dict[str, int]:
@@ -298,6 +299,20 @@ class D3QNLearner:
         ``parallel`` set the first part runs on a worker thread while the second is computed
         (from the second step on: the first one compiles); the arithmetic is the same either
         way, so the results are identical."""
+        self._pending: list = []
+        try:
+            return self._update(batch)
+        except BaseException:
+            # let the worker finish this step's jobs before the error leaves: none of them may
+            # still be writing gradients when the caller goes on
+            from concurrent.futures import wait
+
+            wait(self._pending)
+            raise
+        finally:
+            self._pending = []
+
+    def _update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
         has_humans = obs.shape[1] > ROBOT_DIM
         learned = self.curiosity_opt is not None
@@ -348,7 +363,9 @@ class D3QNLearner:
                 n = torch.get_num_threads()
                 self._worker = ThreadPoolExecutor(1, thread_name_prefix="d3qn-curiosity",
                                                   initializer=torch.set_num_threads, initargs=(n,))
-            return self._worker.submit(fn, *args).result
+            future = self._worker.submit(fn, *args)
+            self._pending.append(future)
+            return future.result
         out = fn(*args)
         return lambda: out
 

@@ -454,3 +454,38 @@ def test_parallel_step_runs_curiosity_on_a_worker_and_changes_nothing(curiosity)
     on_worker = [name.startswith("d3qn-curiosity") for parallel, name in threads if parallel]
     assert on_worker == [False, True, True]            # the first step (which compiles) runs inline
     assert not any(name.startswith("d3qn-curiosity") for parallel, name in threads if not parallel)
+
+
+def test_a_failing_parallel_step_waits_for_its_worker_and_names_the_error():
+    """A bad batch fails with the shape error in the main thread; the worker's jobs of that
+    step have ended when it does, and the learner trains on afterwards."""
+    import time
+
+    buf = _replay(150)
+    torch.manual_seed(0)
+    learner = D3QNLearner(ModelConfig(), TrainConfig(batch_size=16))
+    learner.parallel = True
+    rng = np.random.default_rng(0)
+    learner.update(buf.sample(rng, 16))                 # the first step runs inline
+    learner.update(buf.sample(rng, 16))                 # the second starts the worker
+    submitted, submit = [], learner._worker.submit
+
+    def recorded(*args):
+        submitted.append(submit(*args))
+        return submitted[-1]
+
+    learner._worker.submit = recorded
+    step = learner._curiosity_step
+
+    def slow_step(*args):
+        time.sleep(0.3)                                 # still running when the main thread fails
+        return step(*args)
+
+    learner._curiosity_step = slow_step
+    bad = buf.sample(rng, 16)
+    bad["obs"] = bad["obs"][:, :-1]                     # not 9 + 5n columns
+    with pytest.raises(ValueError, match="9 \\+ 5n entries"):
+        learner.update(bad)
+    assert submitted and all(f.done() for f in submitted)
+    learner._curiosity_step = step
+    assert math.isfinite(learner.update(buf.sample(rng, 16))["td"])
