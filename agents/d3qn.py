@@ -299,7 +299,6 @@ class D3QNLearner:
         ``parallel`` set the first part runs on a worker thread while the second is computed
         (from the second step on: the first one compiles); the arithmetic is the same either
         way, so the results are identical."""
-        self._pending: list = []
         try:
             return self._update(batch)
         except BaseException:

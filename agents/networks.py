@@ -321,7 +321,7 @@ class _LearnedCuriosity(nn.Module):
         return self.eta * self.error(phi_next, self.predict(phi, action))
 
     def loss(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
-        return self.loss_and_rewards(obs, action, next_obs)[0]
+        return self.real_step(obs, action, next_obs)[0]
 
     def real_step(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """The training loss on the real transitions, their intrinsic rewards (from the same
@@ -339,18 +339,6 @@ class _LearnedCuriosity(nn.Module):
         ``phi_next`` (the simulated transitions: ``phi`` rows of :meth:`real_step`, ``phi_next``
         from :meth:`features`)."""
         return self.eta * self.error(phi_next, self.predict(phi, action))
-
-    def loss_and_rewards(self, obs: Tensor, action: Tensor, next_obs: Tensor,
-                         extra_index: Tensor | None = None, extra_action: Tensor | None = None,
-                         extra_next: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor | None]:
-        """:meth:`real_step`'s loss and rewards and, for extra transitions that start from
-        ``obs[extra_index]`` (the simulated ones), theirs."""
-        loss, rewards, phi = self.real_step(obs, action, next_obs)
-        extra = None
-        if extra_next is not None:
-            with torch.no_grad():
-                extra = self.extra_rewards(phi[extra_index], extra_action, self.features(extra_next))
-        return loss, rewards, extra
 
 
 class HyperCuriosity(_LearnedCuriosity):
