@@ -30,6 +30,13 @@ module and their optimisers, and does one training step on a batch of real trans
   and its spread shrinks with it. The curiosity modules' raw scale grows with their size:
   HyperCuriosity pays about 0.005 per step at E = 2 and 0.015–0.05 at E = 128, as large as the
   goal-progress reward of a step (0.2·0.25 m); ``docs/design.md`` has the runs.
+* **Intrinsic rewards faded** (``intrinsic_fade``, default off; not in the reference): with
+  ``(start, end)`` the intrinsic rewards enter the targets times a weight that is 1 up to episode
+  ``start`` and falls linearly to 0 at ``end`` (the curiosity module keeps training, and its raw
+  bonus is still logged). Why: late in a full run HyperCuriosity's bonus is largest within
+  1.5 m of the goal (4–6 times its value beyond 4 m; ``docs/design.md`` has the figures), so
+  once the policy has learnt the task the bonus pays the robot for staying near its goal rather
+  than ending the episode there.
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
 * **Two threads** (``parallel``, the trainer's ``--threads 2``): the curiosity module's and the
   predictor's parts of a step (their forward and backward passes and the curiosity features of
@@ -80,6 +87,7 @@ class TrainConfig:
     simulated_width: int = 5
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
+    intrinsic_fade: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",
@@ -95,9 +103,31 @@ class TrainConfig:
                                                    and math.isfinite(self.intrinsic_cap)
                                                    and self.intrinsic_cap > 0):
             raise ValueError(f"intrinsic_cap must be a positive number or None, got {self.intrinsic_cap!r}")
+        if self.intrinsic_fade is not None:
+            fade = self.intrinsic_fade
+            ok = (isinstance(fade, (tuple, list)) and len(fade) == 2
+                  and all(isinstance(v, int) and not isinstance(v, bool) for v in fade)
+                  and 0 <= fade[0] <= fade[1])
+            if not ok:
+                raise ValueError("intrinsic_fade must be None or two episode counts (start, end) with"
+                                 f" 0 <= start <= end, got {fade!r}")
+            object.__setattr__(self, "intrinsic_fade", (int(fade[0]), int(fade[1])))
         for name in ("lr", "predictor_lr", "curiosity_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    def intrinsic_weight(self, episodes_played: int) -> float:
+        """The weight of the intrinsic rewards in the gradient steps that follow the
+        ``episodes_played``-th episode: 1 without ``intrinsic_fade``; with ``(start, end)``, 1 up to
+        ``start``, falling linearly to 0 at ``end`` and 0 after it."""
+        if self.intrinsic_fade is None:
+            return 1.0
+        start, end = self.intrinsic_fade
+        if episodes_played <= start:
+            return 1.0 if episodes_played < end else 0.0
+        if episodes_played >= end:
+            return 0.0
+        return (end - episodes_played) / (end - start)
 
     def epsilon(self, episode: int, curiosity: str) -> float:
         if curiosity != "none":
@@ -205,6 +235,7 @@ class D3QNLearner:
         self.curiosity_opt = torch.optim.Adam(trainable, lr=train.curiosity_lr, fused=True) if trainable else None
         self.updates = 0
         self.intrinsic_mean_ema: float | None = None   # for intrinsic_cap
+        self.intrinsic_weight = 1.0    # TrainConfig.intrinsic_weight of the episode; the trainer sets it
         self._front_fn, self._next_fn, self._td_fn = self._front, self._next, self._td
         self._cur_fn, self._sim_features_fn = self._curiosity_real, self._sim_features
         self._pred_fn = self._predictor_loss
@@ -392,12 +423,13 @@ class D3QNLearner:
             return self.curiosity.features(sim_next)
 
     def intrinsic_scale(self) -> float:
-        """The factor applied to the intrinsic rewards of the next step: ``min(1, cap / m)`` with
-        ``intrinsic_cap`` set and a running mean m of the raw bonus, else 1."""
+        """The factor applied to the intrinsic rewards of the next step: ``intrinsic_weight``
+        times ``min(1, cap / m)`` with ``intrinsic_cap`` set and a running mean m of the raw bonus
+        (times 1 without a cap)."""
         cap, m = self.train_config.intrinsic_cap, self.intrinsic_mean_ema
         if cap is None or m is None or m <= cap:
-            return 1.0
-        return cap / m
+            return self.intrinsic_weight
+        return self.intrinsic_weight * cap / m
 
     def _front(self, obs: Tensor, action: Tensor, reward: Tensor, done: Tensor, next_obs: Tensor):
         """Q on the batch (with gradients), the humans' true next states and the simulated

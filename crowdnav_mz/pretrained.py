@@ -110,6 +110,7 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
                                          ) if k in opts}
                    | {"centre_intrinsic": bool(opts.get("centre_intrinsic", False)),
                       "intrinsic_cap": opts.get("intrinsic_cap"),
+                      "intrinsic_fade": opts.get("intrinsic_fade"),
                       "timeouts": opts.get("timeouts", "truncate")},
          "wall_clock_s": wall,
          "parameters": int(d["parameters"]["total"]),
@@ -142,6 +143,8 @@ def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
         parts.append(f"--timeouts {opts['timeouts']}")
     if opts.get("intrinsic_cap") is not None:
         parts.append(f"--intrinsic-cap {opts['intrinsic_cap']}")
+    if opts.get("intrinsic_fade") is not None:
+        parts.append(f"--intrinsic-fade {opts['intrinsic_fade'][0]} {opts['intrinsic_fade'][1]}")
     parts.append(f"--out {run_dir}")
     return " ".join(parts)
 

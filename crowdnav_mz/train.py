@@ -76,6 +76,7 @@ class Options:
     lr: float = 1e-3
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
+    intrinsic_fade: tuple[int, int] | None = None
     timeouts: str = "truncate"
     threads: int = 2
     compile: bool = True
@@ -150,7 +151,7 @@ def train(o: Options) -> dict[str, Any]:
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
                      lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
-                     intrinsic_cap=o.intrinsic_cap)
+                     intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade)
     out = Path(o.out)
     resume_path = out / "resume.pt"
     run_config = {"options": {k: v for k, v in asdict(o).items()
@@ -177,6 +178,8 @@ def train(o: Options) -> dict[str, Any]:
         st["run_config"]["train"].setdefault("centre_intrinsic", False)
         st["run_config"]["options"].setdefault("intrinsic_cap", None)   # and before the cap
         st["run_config"]["train"].setdefault("intrinsic_cap", None)
+        st["run_config"]["options"].setdefault("intrinsic_fade", None)  # and before the fade
+        st["run_config"]["train"].setdefault("intrinsic_fade", None)
         st["run_config"]["options"].setdefault("timeouts", "truncate")
         saved_threads = st["run_config"]["options"].get("threads")
         if saved_threads in (1, 2, 3) and o.threads in (1, 2, 3):   # one torch thread per half:
@@ -240,6 +243,7 @@ def train(o: Options) -> dict[str, Any]:
             recent.append(info["event"] == "success")
             losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
                       "curiosity": math.nan, "intrinsic_reward": math.nan}
+            learner.intrinsic_weight = tc.intrinsic_weight(episode + 1)
             if buffer.size >= tc.batch_size:
                 acc = {k: 0.0 for k in losses}
                 for _ in range(tc.batches_per_episode):
@@ -345,6 +349,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--intrinsic-cap", type=float, default=d.intrinsic_cap, metavar="C",
                    help="scale the intrinsic rewards so that their running mean is at most C per step"
                         " (default: no cap, the reference's scale)")
+    p.add_argument("--intrinsic-fade", type=int, nargs=2, default=d.intrinsic_fade,
+                   metavar=("START", "END"),
+                   help="weight the intrinsic rewards 1 up to episode START, falling linearly to 0 at"
+                        " episode END (default: no fade, the reference's constant weight)")
     p.add_argument("--timeouts", default=d.timeouts, choices=["truncate", "terminal"],
                    help="how a timed-out episode's last transition enters the replay: 'truncate'"
                         " bootstraps it (default), 'terminal' stores it as terminal (its step"
@@ -367,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
                 batches_per_episode=a.batches_per_episode, batch_size=a.batch_size,
                 buffer_size=a.buffer_size, target_update_episodes=a.target_update, lr=a.lr,
                 centre_intrinsic=a.centre_intrinsic, intrinsic_cap=a.intrinsic_cap,
+                intrinsic_fade=None if a.intrinsic_fade is None else tuple(a.intrinsic_fade),
                 timeouts=a.timeouts, threads=a.threads, compile=a.compile, progress=not a.no_progress)
     try:
         summary = train(o)

@@ -258,6 +258,36 @@ def test_intrinsic_cap_must_be_a_positive_number(cap):
         TrainConfig(intrinsic_cap=cap)
 
 
+def test_intrinsic_fade_weights_the_bonus_from_start_to_end():
+    """``intrinsic_fade=(start, end)``: weight 1 up to episode ``start``, linear to 0 at ``end``;
+    the learner multiplies its intrinsic rewards by the weight the trainer sets, so a raw bonus of
+    0.5 at weight 0.2 trains exactly as a bonus of 0.1, and at weight 0 as no bonus."""
+    tc = TrainConfig(intrinsic_fade=(10, 20))
+    assert [tc.intrinsic_weight(n) for n in (0, 10, 15, 19, 20, 500)] == pytest.approx(
+        [1.0, 1.0, 0.5, 0.1, 0.0, 0.0])
+    assert [TrainConfig(intrinsic_fade=[5, 5]).intrinsic_weight(n) for n in (4, 5, 6)] == [1.0, 0.0, 0.0]
+    assert TrainConfig().intrinsic_weight(10**6) == 1.0
+    batch = _filled_buffer().sample(np.random.default_rng(0), 32)
+
+    def td(bonus, weight):
+        learner = _learner_with_constant_bonus(bonus, centre_intrinsic=False)
+        learner.intrinsic_weight = weight
+        return learner.update(batch)
+
+    faded, small, off, none = td(0.5, 0.2), td(0.1, 1.0), td(0.5, 0.0), td(0.0, 1.0)
+    assert faded["td"] == pytest.approx(small["td"], rel=1e-5)
+    assert faded["td_simulated"] == pytest.approx(small["td_simulated"], rel=1e-5)
+    assert off["td"] == pytest.approx(none["td"], rel=1e-5)
+    assert small["td"] > none["td"] + 0.005
+    assert faded["intrinsic_reward"] == pytest.approx(0.5)      # logged raw
+
+
+@pytest.mark.parametrize("fade", [(20, 10), (-1, 5), (1.5, 3), (1,), "0,10", (True, 3)])
+def test_intrinsic_fade_must_be_two_ordered_episode_counts(fade):
+    with pytest.raises(ValueError, match="intrinsic_fade must be None or two episode counts"):
+        TrainConfig(intrinsic_fade=fade)
+
+
 def test_hypercuriosity_reward_is_the_poincare_distance():
     torch.manual_seed(0)
     hc = HyperCuriosity(2)

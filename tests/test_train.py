@@ -130,6 +130,31 @@ def test_timeouts_truncate_or_end_the_stored_episode(tmp_path, scenario_file, ti
     assert cfg["options"]["timeouts"] == timeouts
 
 
+def test_intrinsic_fade_sets_each_episodes_weight_and_is_recorded(tmp_path, scenario_file, monkeypatch):
+    """With ``intrinsic_fade=(2, 4)`` the gradient steps after episodes 1–6 use weights
+    1, 1, 0.5, 0, 0, 0; a resumed run picks the schedule up from its episode."""
+    from crowdnav_mz.agents.d3qn import D3QNLearner
+
+    seen = []
+    update = D3QNLearner.update
+
+    def recording(self, batch):
+        seen.append(self.intrinsic_weight)
+        return update(self, batch)
+
+    monkeypatch.setattr(D3QNLearner, "update", recording)
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "fade", episodes=4, intrinsic_fade=(2, 4), batches_per_episode=1,
+                batch_size=8))
+    train(_tiny(tmp_path, sc, "fade", episodes=6, intrinsic_fade=(2, 4), batches_per_episode=1,
+                batch_size=8, resume=True))
+    assert seen == [1.0, 1.0, 0.5, 0.0, 0.0, 0.0]
+    cfg = json.loads((tmp_path / "fade" / "config.json").read_text())
+    assert cfg["options"]["intrinsic_fade"] == [2, 4] == cfg["train"]["intrinsic_fade"]
+    with pytest.raises(ValueError, match="intrinsic_fade"):
+        train(_tiny(tmp_path, sc, "fade", episodes=8, intrinsic_fade=(2, 5), resume=True))
+
+
 def test_cli_rejects_bad_options(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--episodes", "0", "--out", str(tmp_path / "x"), "--no-progress"])
@@ -142,6 +167,10 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
         main(["--intrinsic-cap", "-0.01", "--out", str(tmp_path / "z"), "--no-progress"])
     assert "intrinsic_cap must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "z").exists()
+    with pytest.raises(SystemExit):
+        main(["--intrinsic-fade", "6000", "3000", "--out", str(tmp_path / "f"), "--no-progress"])
+    assert "intrinsic_fade must be None or two episode counts" in capsys.readouterr().err
+    assert not (tmp_path / "f").exists()
     with pytest.raises(SystemExit):
         main(["--timeouts", "never", "--out", str(tmp_path / "w"), "--no-progress"])
     assert "--timeouts" in capsys.readouterr().err
