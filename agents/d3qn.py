@@ -499,6 +499,27 @@ class D3QNLearner:
             loss = real_loss + sim_loss
         return loss, real_loss.detach(), sim_loss.detach(), raw_mean
 
+    def intrinsic_rewards(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """The raw intrinsic rewards of a batch as a training step would compute them now: the
+        real transitions' ``(B,)`` and the simulated ones' ``(B·k,)`` (row ``j`` starts from
+        state ``j // k``, ``k = simulated_width``), before the step scales and centres them.
+        Nothing is trained."""
+        if self.curiosity is None:
+            raise ValueError("this learner has no curiosity module, so no intrinsic rewards")
+        obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
+        b, k = obs.shape[0], self.train_config.simulated_width
+        with torch.no_grad():
+            _, _, sim_action, sim_next, all_next, _, _ = self._front(obs, action, reward, done, next_obs)
+            if self.curiosity_opt is not None:
+                _, real, phi = self.curiosity.real_step(obs, action, next_obs)
+                sim = (self.curiosity.extra_rewards(phi[torch.arange(b).repeat_interleave(k)], sim_action,
+                                                    self.curiosity.features(sim_next))
+                       if k else real.new_zeros(0))
+            else:
+                _, other = self._next(obs, action, all_next, sim_action)
+                real, sim = other[:b], other[b:]
+        return real, sim
+
     def update_target(self) -> None:
         self.q_target.load_state_dict(self.q.state_dict())
 

@@ -1,5 +1,7 @@
-"""Does the hyperbolic radius track how hard the situation is?
-``python -m crowdnav_mz.analyze radius --checkpoint PATH --episodes N``.
+"""Analyses of trained robots and training runs.
+
+``python -m crowdnav_mz.analyze radius --checkpoint PATH --episodes N`` — does the hyperbolic
+radius track how hard the situation is?
 
 For every step of ``N`` test episodes of a trained robot, the radius of its hyperbolic
 embedding — the geodesic distance ``d(0, z) = 2/√c · artanh(√c |z|)`` of the HyperPlanner head's
@@ -191,6 +193,65 @@ def scatter_png(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]],
     write_png(np.asarray(img), path)
 
 
+GOAL_BANDS_M = (0.6, 1.5, 4.0)
+
+
+def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 0,
+                               edges: Sequence[float] = GOAL_BANDS_M) -> dict[str, Any]:
+    """Where a training run's intrinsic reward goes: ``batches`` batches drawn from the replay
+    buffer of its ``resume.pt``, their raw intrinsic rewards (real and simulated transitions) as
+    the run's learner computes them at that checkpoint, grouped by the robot's distance to its
+    goal at the start of the transition (bands split at ``edges`` metres), and what each band's
+    mean adds to the TD targets once the run's scale (cap, fade) and centring are applied."""
+    import torch
+
+    from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer, TrainConfig
+    from crowdnav_mz.agents.networks import ModelConfig
+    from crowdnav_mz.scenario import load_scenario
+
+    if batches < 1:
+        raise ValueError(f"batches must be >= 1, got {batches}")
+    st = torch.load(resume_path, map_location="cpu", weights_only=False)
+    if not isinstance(st, dict) or not {"run_config", "learner", "buffer", "episode"} <= set(st):
+        raise ValueError(f"{resume_path} is not a training run's resume.pt")
+    rc = st["run_config"]
+    train_cfg = {"centre_intrinsic": False, **rc["train"]}     # runs from before centring: raw
+    tc = TrainConfig(**train_cfg)
+    scenario = load_scenario(rc["options"]["scenario"])
+    learner = D3QNLearner(ModelConfig(**rc["model"]), tc, time_step_s=scenario.time_step_s,
+                          v_pref=scenario.robot.v_pref_mps, reward_weights=scenario.reward)
+    learner.load_training_state(st["learner"])
+    learner.intrinsic_weight = tc.intrinsic_weight(int(st["episode"]))
+    buffer = ReplayBuffer.from_state_dict(st["buffer"])
+    rng = np.random.default_rng(seed)
+    k = tc.simulated_width
+    real, sim, dist = [], [], []
+    for _ in range(batches):
+        batch = buffer.sample(rng, min(tc.batch_size, buffer.size))
+        r, s_ = learner.intrinsic_rewards(batch)
+        real.append(r.numpy()), sim.append(s_.numpy()), dist.append(batch["obs"][:, 5].numpy())
+    real_a, sim_a, d = np.concatenate(real), np.concatenate(sim), np.concatenate(dist)
+    scale = learner.intrinsic_scale()
+    all_mean = float(np.concatenate([real_a, sim_a]).mean())
+    shift = scale * all_mean if tc.centre_intrinsic else 0.0
+    bounds = [0.0, *map(float, edges), math.inf]
+    bands = []
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        m = (d >= lo) & (d < hi)
+        ms = np.repeat(m, k) if k else np.zeros(0, bool)
+        rm = float(real_a[m].mean()) if m.any() else None
+        sm = float(sim_a[ms].mean()) if ms.any() else None
+        bands.append({"from_m": lo, "to_m": hi if math.isfinite(hi) else None,
+                      "real_n": int(m.sum()), "simulated_n": int(ms.sum()),
+                      "real_mean": rm, "simulated_mean": sm,
+                      "real_in_targets": None if rm is None else scale * rm - shift,
+                      "simulated_in_targets": None if sm is None else scale * sm - shift})
+    return {"resume": str(resume_path), "episode": int(st["episode"]), "batches": batches,
+            "centre_intrinsic": tc.centre_intrinsic, "scale": scale,
+            "real_mean": float(real_a.mean()), "simulated_mean": float(sim_a.mean()) if k else None,
+            "all_mean": all_mean, "bands": bands}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m crowdnav_mz.analyze", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -202,7 +263,14 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--first-seed", type=int, default=0)
     r.add_argument("--out", default=None, help="scatter plot PNG")
     r.add_argument("--json", default=None, help="write the correlations (and samples) as JSON")
+    b = sub.add_parser("bonus", help="a training run's intrinsic reward by distance to the goal")
+    b.add_argument("--resume", required=True, help="the run's resume.pt")
+    b.add_argument("--batches", type=int, default=20, help="batches drawn from its replay")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--json", default=None, help="write the table as JSON")
     a = p.parse_args(argv)
+    if a.command == "bonus":
+        return _bonus_main(p, a)
     if a.episodes < 1:
         p.error(f"--episodes must be >= 1, got {a.episodes}")
     try:
@@ -235,6 +303,33 @@ def main(argv: list[str] | None = None) -> int:
         from crowdnav_mz.evaluate import write_json_atomic
 
         write_json_atomic(a.json, {**stats, "samples": {k: v.tolist() for k, v in data.items()}})
+    return 0
+
+
+def _bonus_main(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+        t = intrinsic_by_goal_distance(a.resume, a.batches, a.seed)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    def f(v, width, sign=""):
+        return f"{'—':>{width}}" if v is None else f"{v:>{sign}{width}.4f}"
+
+    print(f"episode {t['episode']}: raw intrinsic reward per step, real {t['real_mean']:.4f},"
+          f" simulated {f(t['simulated_mean'], 0).strip()}, batch mean {t['all_mean']:.4f};"
+          f" scale {t['scale']:.3f}, {'centred' if t['centre_intrinsic'] else 'raw'} in the targets")
+    print(f"{'goal distance (m)':>18} {'real n':>7} {'real':>7} {'sim':>7} {'real in targets':>16}"
+          f" {'sim in targets':>15}")
+    for r in t["bands"]:
+        hi = "inf" if r["to_m"] is None else f"{r['to_m']:.1f}"
+        print(f"{r['from_m']:>8.1f} – {hi:<7} {r['real_n']:>7d} {f(r['real_mean'], 7)}"
+              f" {f(r['simulated_mean'], 7)} {f(r['real_in_targets'], 16, '+')} {f(r['simulated_in_targets'], 15, '+')}")
+    if a.json:
+        from crowdnav_mz.evaluate import write_json_atomic
+
+        write_json_atomic(a.json, t)
     return 0
 
 

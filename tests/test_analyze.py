@@ -67,3 +67,42 @@ def test_radius_command_on_an_untrained_robot(tmp_path, capsys):
     from PIL import Image
 
     assert Image.open(out).size == (640, 480)
+
+
+def test_bonus_table_splits_a_runs_intrinsic_reward_by_goal_distance(tmp_path, scenario_file, capsys):
+    """``analyze bonus`` on a run's resume.pt: every sampled transition lands in one band, each
+    real transition brings its ``simulated_width`` simulated ones, and with centring what the
+    bands add to the targets sums to zero over all transitions (the run's scale applied)."""
+    from conftest import FEW_HUMANS
+
+    from crowdnav_mz.train import Options, train
+
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(Options(scenario=str(sc), out=str(tmp_path / "run"), episodes=3, validate_every=3,
+                  val_episodes=1, checkpoint_every=3, batches_per_episode=2, batch_size=16,
+                  buffer_size=2000, target_update_episodes=2, progress=False, threads=1,
+                  compile=False, intrinsic_cap=1e-4))
+    out = tmp_path / "bonus.json"
+    assert main(["bonus", "--resume", str(tmp_path / "run" / "resume.pt"), "--batches", "3",
+                 "--json", str(out)]) == 0
+    assert "goal distance" in capsys.readouterr().out
+    t = json.loads(out.read_text())
+    bands = t["bands"]
+    assert [b["from_m"] for b in bands] == [0.0, 0.6, 1.5, 4.0] and bands[-1]["to_m"] is None
+    assert sum(b["real_n"] for b in bands) == 3 * 16
+    assert all(b["simulated_n"] == 5 * b["real_n"] for b in bands)
+    assert t["centre_intrinsic"] and 0 < t["scale"] < 1          # the cap is below the raw bonus
+    added = sum(b["real_n"] * b["real_in_targets"] + b["simulated_n"] * b["simulated_in_targets"]
+                for b in bands if b["real_n"])
+    assert abs(added) < 1e-6 * 6 * 48
+    assert t["real_mean"] > 0 and t["simulated_mean"] > 0
+
+
+def test_bonus_table_names_a_file_that_is_not_a_resume_state(tmp_path, capsys):
+    import torch
+
+    bad = tmp_path / "best.pt"
+    torch.save({"format": "a checkpoint"}, bad)
+    with pytest.raises(SystemExit):
+        main(["bonus", "--resume", str(bad)])
+    assert "is not a training run's resume.pt" in capsys.readouterr().err

@@ -288,6 +288,25 @@ def test_intrinsic_fade_must_be_two_ordered_episode_counts(fade):
         TrainConfig(intrinsic_fade=fade)
 
 
+@pytest.mark.parametrize("agent,curiosity", [("hyp2nav", "hyper"), ("sgd3qn", "re3")])
+def test_intrinsic_rewards_are_those_a_training_step_uses(agent, curiosity):
+    """``intrinsic_rewards`` gives a batch's raw real and simulated bonuses without training; the
+    real ones' mean is what the next step logs (it computes them before it updates)."""
+    torch.manual_seed(0)
+    learner = D3QNLearner(ModelConfig(agent=agent, embedding_dim=2, curiosity=curiosity),
+                          TrainConfig(batch_size=32))
+    batch = _filled_buffer().sample(np.random.default_rng(0), 32)
+    before = {k: v.clone() for k, v in learner.q.state_dict().items()}
+    real, sim = learner.intrinsic_rewards(batch)
+    assert real.shape == (32,) and sim.shape == (32 * 5,)
+    assert bool((real >= 0).all()) and bool((sim >= 0).all()) and float(sim.std()) > 0
+    assert all(torch.equal(v, learner.q.state_dict()[k]) for k, v in before.items())
+    assert learner.update(batch)["intrinsic_reward"] == pytest.approx(float(real.mean()), rel=1e-5)
+    with pytest.raises(ValueError, match="no curiosity module"):
+        D3QNLearner(ModelConfig(agent=agent, embedding_dim=2, curiosity="none"),
+                    TrainConfig(batch_size=32)).intrinsic_rewards(batch)
+
+
 def test_hypercuriosity_reward_is_the_poincare_distance():
     torch.manual_seed(0)
     hc = HyperCuriosity(2)
