@@ -30,13 +30,15 @@ module and their optimisers, and does one training step on a batch of real trans
   and its spread shrinks with it. The curiosity modules' raw scale grows with their size:
   HyperCuriosity pays about 0.005 per step at E = 2 and 0.015–0.05 at E = 128, as large as the
   goal-progress reward of a step (0.2·0.25 m); ``docs/design.md`` has the runs.
-* **Intrinsic rewards faded** (``intrinsic_fade``, default off; not in the reference): with
-  ``(start, end)`` the intrinsic rewards enter the targets times a weight that is 1 up to episode
-  ``start`` and falls linearly to 0 at ``end`` (the curiosity module keeps training, and its raw
-  bonus is still logged). Why: late in a full run HyperCuriosity's bonus is largest within
-  1.5 m of the goal (4–6 times its value beyond 4 m; ``docs/design.md`` has the figures), so
-  once the policy has learnt the task the bonus pays the robot for staying near its goal rather
-  than ending the episode there.
+* **Intrinsic rewards faded** (``intrinsic_fade``, default ``(3000, 6000)``; not in the
+  reference, ``None`` is its constant weight): with ``(start, end)`` the intrinsic rewards enter
+  the targets times a weight that is 1 up to episode ``start`` and falls linearly to 0 at ``end``
+  (the curiosity module keeps training, and its raw bonus is still logged); the trainer sets the
+  weight before each episode's gradient steps. Why: late in a full run HyperCuriosity's bonus is
+  largest within 1.5 m of the goal (4–6 times its value beyond 4 m; ``docs/design.md`` has the
+  figures), so once the policy has learnt the task the bonus pays the robot for staying near its
+  goal rather than ending the episode there. Without the fade the full complex recipe fell from
+  99 % validation success (episode 6,000) to 56 % (10,000); with it, it held 95–100 %.
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
 * **Two threads** (``parallel``, the trainer's ``--threads 2``): the curiosity module's and the
   predictor's parts of a step (their forward and backward passes and the curiosity features of
@@ -87,7 +89,7 @@ class TrainConfig:
     simulated_width: int = 5
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
-    intrinsic_fade: tuple[int, int] | None = None
+    intrinsic_fade: tuple[int, int] | None = (3000, 6000)
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",

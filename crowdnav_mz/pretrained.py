@@ -143,8 +143,13 @@ def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
         parts.append(f"--timeouts {opts['timeouts']}")
     if opts.get("intrinsic_cap") is not None:
         parts.append(f"--intrinsic-cap {opts['intrinsic_cap']}")
-    if opts.get("intrinsic_fade") is not None:
-        parts.append(f"--intrinsic-fade {opts['intrinsic_fade'][0]} {opts['intrinsic_fade'][1]}")
+    from crowdnav_mz.train import Options
+
+    fade = opts.get("intrinsic_fade")
+    if fade is None:                                # the fade is the default since it was measured
+        parts.append("--no-intrinsic-fade")
+    elif tuple(fade) != Options.intrinsic_fade:
+        parts.append(f"--intrinsic-fade {fade[0]} {fade[1]}")
     parts.append(f"--out {run_dir}")
     return " ".join(parts)
 

@@ -7,6 +7,13 @@ split every 500, Adam lr 1e-3 (curiosity 1e-4). ``--agent sgd3qn`` trains the Eu
 (its own dueling head, or the Euclidean mirror of the HyperPlanner head with ``--embedding-dim``);
 ``--curiosity hyper|icm|re3|none`` picks the exploration.
 
+Two departures from the reference recipe are on by default, both against the robot learning to
+hover short of its goal for the curiosity bonus (``docs/design.md``): the batch's mean intrinsic
+reward is subtracted before it enters the TD targets (``--no-centre-intrinsic`` turns it off), and
+the intrinsic rewards' weight falls linearly from 1 at episode 3,000 to 0 at episode 6,000
+(``--intrinsic-fade START END`` moves it; ``--no-intrinsic-fade`` keeps the weight at 1, as the
+reference does). Runs of at most 3,000 episodes never fade.
+
 Training episodes use the *train* split with seeds derived from ``--seed`` and the episode number;
 validation always uses the same 100 validation-split seeds; test seeds are never touched.
 
@@ -76,7 +83,7 @@ class Options:
     lr: float = 1e-3
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
-    intrinsic_fade: tuple[int, int] | None = None
+    intrinsic_fade: tuple[int, int] | None = (3000, 6000)
     timeouts: str = "truncate"
     threads: int = 2
     compile: bool = True
@@ -184,7 +191,13 @@ def train(o: Options) -> dict[str, Any]:
         saved_threads = st["run_config"]["options"].get("threads")
         if saved_threads in (1, 2, 3) and o.threads in (1, 2, 3):   # one torch thread per half:
             st["run_config"]["options"]["threads"] = o.threads      # the same arithmetic
-        check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
+        try:
+            check_resume_options(st["run_config"], run_config, out, "options", "model/train config")
+        except ValueError as exc:
+            if st["run_config"]["options"]["intrinsic_fade"] is None and o.intrinsic_fade is not None:
+                raise ValueError(f"{exc} (this run has no intrinsic fade: resume it with"
+                                 " --no-intrinsic-fade)") from None
+            raise
         learner.load_training_state(st["learner"])
         buffer = ReplayBuffer.from_state_dict(st["buffer"])
         rng.bit_generator.state = st["rng"]
@@ -349,10 +362,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--intrinsic-cap", type=float, default=d.intrinsic_cap, metavar="C",
                    help="scale the intrinsic rewards so that their running mean is at most C per step"
                         " (default: no cap, the reference's scale)")
-    p.add_argument("--intrinsic-fade", type=int, nargs=2, default=d.intrinsic_fade,
-                   metavar=("START", "END"),
-                   help="weight the intrinsic rewards 1 up to episode START, falling linearly to 0 at"
-                        " episode END (default: no fade, the reference's constant weight)")
+    fade = p.add_mutually_exclusive_group()
+    fade.add_argument("--intrinsic-fade", type=int, nargs=2, default=d.intrinsic_fade,
+                      metavar=("START", "END"),
+                      help="weight the intrinsic rewards 1 up to episode START, falling linearly to 0"
+                           f" at episode END (default {d.intrinsic_fade[0]} {d.intrinsic_fade[1]}: runs"
+                           f" of at most {d.intrinsic_fade[0]} episodes never fade)")
+    fade.add_argument("--no-intrinsic-fade", dest="intrinsic_fade", action="store_const", const=None,
+                      help="keep the intrinsic rewards' weight at 1 throughout (the reference's recipe,"
+                           " and this trainer's before the fade became the default)")
     p.add_argument("--timeouts", default=d.timeouts, choices=["truncate", "terminal"],
                    help="how a timed-out episode's last transition enters the replay: 'truncate'"
                         " bootstraps it (default), 'terminal' stores it as terminal (its step"

@@ -52,6 +52,18 @@ def test_export_writes_a_small_robot_with_its_manifest(run_dir, shipped_dir):
     np.testing.assert_array_equal(robot.act(obs), D3QNRobot(best.learner).act(obs))
 
 
+def test_export_commands_name_the_fade_unless_it_is_the_default():
+    """A run's command reproduces it under today's defaults: a run without a fade says
+    ``--no-intrinsic-fade``, the default fade is left out, another one is spelled out."""
+    opts = dict(scenario="complex", agent="hyp2nav", embedding_dim=None, curiosity="hyper", humans=None,
+                seed=0, target_update_episodes=500, validate_every=500, centre_intrinsic=True)
+    none, default, other = (pretrained._command(opts | {"intrinsic_fade": f}, "runs/x", 10_000)
+                            for f in (None, [3000, 6000], [2000, 5000]))
+    assert none.split().count("--no-intrinsic-fade") == 1 and "--intrinsic-fade" not in none.split()
+    assert "intrinsic-fade" not in default
+    assert "--intrinsic-fade 2000 5000" in other and "--no-intrinsic-fade" not in other
+
+
 def test_bad_names_and_runs_are_named(run_dir, shipped_dir, tmp_path):
     pretrained.export(run_dir, "tiny")
     with pytest.raises(ValueError, match="no pretrained robot 'nope'; shipped: tiny"):
