@@ -268,6 +268,8 @@ def test_intrinsic_fade_weights_the_bonus_from_start_to_end():
     assert [TrainConfig(intrinsic_fade=[5, 5]).intrinsic_weight(n) for n in (4, 5, 6)] == [1.0, 0.0, 0.0]
     assert TrainConfig(intrinsic_fade=None).intrinsic_weight(10**6) == 1.0
     assert [TrainConfig().intrinsic_weight(n) for n in (3000, 4500, 6000)] == [1.0, 0.5, 0.0]   # default
+    from crowdnav_mz.train import Options
+    assert Options().intrinsic_fade == TrainConfig().intrinsic_fade      # the trainer's default is the learner's
     batch = _filled_buffer().sample(np.random.default_rng(0), 32)
 
     def td(bonus, weight):

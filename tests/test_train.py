@@ -159,21 +159,25 @@ def test_the_fade_is_the_cli_default_and_no_intrinsic_fade_turns_it_off(tmp_path
     """``--intrinsic-fade 3000 6000`` is the default; ``--no-intrinsic-fade`` records none, and
     resuming such a run without the flag names it; the two flags exclude each other."""
     sc = scenario_file(FEW_HUMANS, "two_circle")
-    tiny = ["--scenario", str(sc), "--episodes", "1", "--validate-every", "1", "--val-episodes", "1",
-            "--batches-per-episode", "1", "--batch-size", "8", "--buffer-size", "500", "--threads", "1",
-            "--no-compile", "--no-progress"]
-    assert main(tiny + ["--out", str(tmp_path / "faded")]) == 0
+
+    def tiny(episodes=1):
+        return ["--scenario", str(sc), "--episodes", str(episodes), "--validate-every", "1",
+                "--val-episodes", "1", "--batches-per-episode", "1", "--batch-size", "8",
+                "--buffer-size", "500", "--threads", "1", "--no-compile", "--no-progress"]
+
+    assert Options().intrinsic_fade == (3000, 6000)
+    assert main(tiny() + ["--out", str(tmp_path / "faded")]) == 0
     assert json.loads((tmp_path / "faded" / "config.json").read_text())["options"]["intrinsic_fade"] == [3000, 6000]
-    assert main(tiny + ["--no-intrinsic-fade", "--out", str(tmp_path / "flat")]) == 0
+    assert main(tiny() + ["--no-intrinsic-fade", "--out", str(tmp_path / "flat")]) == 0
     cfg = json.loads((tmp_path / "flat" / "config.json").read_text())
     assert cfg["options"]["intrinsic_fade"] is None and cfg["train"]["intrinsic_fade"] is None
     capsys.readouterr()
     with pytest.raises(SystemExit):
-        main(tiny[:3] + ["2"] + tiny[4:] + ["--out", str(tmp_path / "flat"), "--resume"])
+        main(tiny(episodes=2) + ["--out", str(tmp_path / "flat"), "--resume"])
     err = capsys.readouterr().err
     assert "intrinsic_fade" in err and "resume it with --no-intrinsic-fade" in err
     with pytest.raises(SystemExit):
-        main(tiny + ["--intrinsic-fade", "1", "2", "--no-intrinsic-fade", "--out", str(tmp_path / "both")])
+        main(tiny() + ["--intrinsic-fade", "1", "2", "--no-intrinsic-fade", "--out", str(tmp_path / "both")])
     assert "not allowed with argument" in capsys.readouterr().err
 
 
