@@ -162,10 +162,17 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
 @_jit
 def signed_wall_distance(x, y, walls, closed):
     """Distance from ``(x, y)`` to the nearest segment of ``walls`` ``(k, 4)`` (``inf`` without
-    walls), negative when the point is inside a closed polygon (even-odd rule over the edges
-    flagged in ``closed``)."""
+    walls), negative when the point is inside a closed polygon.
+
+    ``closed[k]`` says which polygon segment ``k`` bounds: ``0`` for an open wall, the same
+    non-zero id for the (consecutive) edges of one polygon
+    (:func:`crowdnav_mz.scenario.obstacle_edges`). Inside is the even-odd rule per polygon, and
+    a point inside any polygon is inside: overlapping polygons mean their union.
+    """
     best = np.inf
+    inside = False
     crossings = 0
+    current = 0
     for k in range(walls.shape[0]):
         ax, ay, bx, by = walls[k, 0], walls[k, 1], walls[k, 2], walls[k, 3]
         ex, ey = bx - ax, by - ay
@@ -176,10 +183,16 @@ def signed_wall_distance(x, y, walls, closed):
         d = math.hypot(x - ax - t * ex, y - ay - t * ey)
         if d < best:
             best = d
-        if closed[k] and (ay > y) != (by > y):
+        polygon = int(closed[k])
+        if polygon != current:                 # the edges of the next polygon begin
+            inside = inside or crossings % 2 == 1
+            crossings = 0
+            current = polygon
+        if polygon != 0 and (ay > y) != (by > y):
             if x < ax + (y - ay) * ex / ey:
                 crossings += 1
-    return -best if crossings % 2 == 1 else best
+    inside = inside or crossings % 2 == 1
+    return -best if inside else best
 
 
 @_jit
@@ -196,7 +209,8 @@ SPAWN_CIRCLE, SPAWN_SQUARE, SPAWN_STATIC = 0, 1, 2
 @_jit
 def clear_of_obstacles(x, y, margin, walls, closed):
     """Whether ``(x, y)`` is at least ``margin`` (>= 0) from every segment of ``walls`` ``(k, 4)``
-    and outside every closed polygon (even-odd rule over the edges flagged in ``closed``)."""
+    and outside every closed polygon (``closed``: the polygon ids of
+    :func:`signed_wall_distance`)."""
     return signed_wall_distance(x, y, walls, closed) >= margin
 
 

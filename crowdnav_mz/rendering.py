@@ -272,8 +272,10 @@ def draw_frame(
         Non-finite points are gaps (e.g. an agent that did not exist yet).
     colors : ``(n, 3)`` RGB floats in ``[0, 1]`` overriding the human fill colours (the robot's
         row is ignored).
-    obstacles : sequence of ``(k, 2)`` arrays: a filled polygon when ``k >= 3``, a thick segment
-        when ``k == 2``.
+    obstacles : sequence of ``(k, 2)`` arrays: a thick segment when ``k == 2`` (a wall), else the
+        polygon through the vertices, filled as it is (a non-convex polygon keeps its notches:
+        never its convex hull), the shape the world collides with. A shape that
+        :func:`crowdnav_mz.scenario.obstacle_shape_error` refuses raises ``ValueError``.
     extent_m : ``(xmin, xmax, ymin, ymax)`` world rectangle; default ``(-6, 6, -6, 6)``.
     size_px : ``(width, height)`` of the image; the returned array is ``(height, width, 3)``.
     text : lines drawn in the top-left corner (a single ``str`` is split on newlines).
@@ -357,6 +359,13 @@ def draw_frame(
             raise ValueError(f"obstacles[{i}] must have shape (k, 2) with k >= 2, got {arr.shape}")
         _check_finite(f"obstacles[{i}]", arr)
         obs_list.append(arr)
+    if obs_list:                          # then the geometry, as the world checks it
+        from crowdnav_mz.scenario import obstacle_shape_error
+
+        for i, arr in enumerate(obs_list):
+            problem = obstacle_shape_error(arr.tolist())
+            if problem is not None:
+                raise ValueError(f"obstacles[{i}]: {problem}")
 
     extent = _validate_extent(extent_m)
     size = _validate_size(size_px)

@@ -3,7 +3,9 @@
 A scenario file (``scenarios/*.toml``, or any path) has these tables; every key is checked, an
 unknown key or an impossible value raises :class:`ScenarioError` naming the key.
 
-``name``, ``description``, ``time_step_s``, ``time_limit_s``
+``name``, ``description``, ``time_step_s`` (within :data:`TIME_STEP_RANGE_S`, 1 ms to 10 s),
+``time_limit_s`` (at least one step and at most :data:`MAX_EPISODE_STEPS` = 100,000 of them:
+every episode ends)
 
 ``[robot]``  ``radius_m``, ``v_pref_mps``, ``start = [x, y]``, ``goal = [x, y]``,
 ``heading_rad``, ``kinematics`` (``"unicycle"``: 81 heading-relative actions; ``"holonomic"``:
@@ -24,8 +26,24 @@ new goal once they reach theirs), ``goal_reach_steps``, ``spawn_clearance_m``,
 
 ``[reward]``  ``success``, ``collision``, ``progress``, ``discomfort_dist_m``, ``discomfort``.
 
-``[[obstacles]]``  ``vertices = [[x, y], ...]``: two vertices make a wall segment, three or more
-a closed polygon.
+``[[obstacles]]``  ``vertices = [[x, y], ...]``: two distinct vertices make a wall segment;
+three or more a simple polygon, convex or not, in either orientation, closed implicitly (the
+edge from the last vertex back to the first is part of it; do not repeat the first vertex).
+A polygon is solid: its edges and its inside. Every consumer sees exactly that shape — the
+robot's contacts and distances in :mod:`crowdnav_mz.world`, the humans' wall kernels and the
+spawn rules, ORCA's obstacle tree, the social-force and learned crowds' walls, the renderer
+(:func:`obstacle_edges`; overlapping polygons mean their union). Refused, naming
+``obstacles[i]`` and the vertex (:func:`obstacle_shape_error`): fewer than two vertices,
+non-finite coordinates, a vertex equal to the next one (a zero-length wall or edge, the last
+equal to the first included), all vertices on one line (zero area), an edge folding back on
+the previous one, and non-adjacent edges that cross or touch.
+
+Bounds: every coordinate (robot start and goal, obstacle vertices) within
+``±COORDINATE_LIMIT_M`` = 10 km, and the spawn regions' sizes (circle radius + noise, square
+width and height, new-goal circle radius + noise) and the radii at most that: float32
+observations keep sub-millimetre resolution there and never overflow. Preferred speeds are at most
+:data:`MAX_SPEED_MPS` = 100 m/s. The robot's start and goal must be outside every obstacle and at
+least ``robot.radius_m`` from its edges (a start touching a wall collides at the first step).
 
 Spawn rules (SPEC section 2, the CrowdNav / SG-D3QN benchmark):
 
@@ -44,6 +62,7 @@ Spawn rules (SPEC section 2, the CrowdNav / SG-D3QN benchmark):
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -57,6 +76,21 @@ KINEMATICS = ("unicycle", "holonomic", "velocity")
 SPAWN_RULES = ("circle", "square", "static")  # codes 0, 1, 2 of _kernels.spawn
 MAX_SPAWN_TRIES = 2000
 """Rejection-sampling attempts per human before a spawn is declared impossible."""
+COORDINATE_LIMIT_M = 1e4
+"""Largest ``|x|`` or ``|y|`` (m) a scenario may put anything at — the robot's start and goal,
+obstacle vertices, the humans' spawn regions and new-goal circle — and the largest radius.
+Observations are float32: within 10 km their spacing is under a millimetre (``2**-10`` m at
+1e4 m), while a goal at 1e39 m would already be ``inf`` in the robot's observation."""
+MAX_SPEED_MPS = 100.0
+"""Largest preferred speed (m/s) of the robot or a human (it bounds the action spaces)."""
+TIME_STEP_RANGE_S = (1e-3, 10.0)
+"""Allowed ``time_step_s``: from 1 ms (finer than any crowd controller runs) to 10 s."""
+MAX_EPISODE_STEPS = 100_000
+"""Most steps an episode may last (``time_limit_s / time_step_s``): every episode must end, and
+the 30 s benchmark episodes have 120 steps."""
+DEGENERATE_REL_TOL = 1e-9
+"""A polygon whose vertices all lie within this fraction of its size of one line has zero area
+(the shoelace sum of collinear points is round-off, not an area)."""
 
 
 class ScenarioError(ValueError):
@@ -123,6 +157,10 @@ class RewardSpec:
 
 @dataclass(frozen=True)
 class Obstacle:
+    """A static obstacle: two vertices are a wall (one segment), three or more a simple polygon
+    (its edges, the closing one included, and its inside). Checked by
+    :func:`obstacle_shape_error`."""
+
     vertices: tuple[tuple[float, float], ...]
 
     @property
@@ -180,21 +218,128 @@ class Scenario:
 
     def wall_segments(self) -> np.ndarray:
         """Every obstacle edge as a segment ``(k, 4)``: ``x1, y1, x2, y2`` (a polygon's edges
-        include the closing one; a two-vertex obstacle is one segment)."""
-        segs = []
-        for o in self.obstacles:
-            v = o.vertices
-            pairs = [(v[0], v[1])] if o.is_segment else list(zip(v, v[1:] + v[:1]))
-            segs += [(a[0], a[1], b[0], b[1]) for a, b in pairs]
-        return np.array(segs, dtype=np.float64).reshape(-1, 4)
+        include the closing one; a two-vertex obstacle is one segment); see
+        :func:`obstacle_edges`."""
+        return obstacle_edges([o.vertices for o in self.obstacles])[0]
 
     def wall_closed(self) -> np.ndarray:
-        """For each segment of :meth:`wall_segments`: whether it is an edge of a closed polygon."""
-        return np.array([not o.is_segment for o in self.obstacles
-                         for _ in range(1 if o.is_segment else len(o.vertices))], dtype=np.bool_)
+        """For each segment of :meth:`wall_segments`, the polygon it bounds: ``i + 1`` for an
+        edge of polygon ``obstacles[i]``, ``0`` for a wall (so it is true exactly for the edges
+        of closed polygons); see :func:`obstacle_edges`."""
+        return obstacle_edges([o.vertices for o in self.obstacles])[1]
 
     def human_spawn_rules(self) -> list[str]:
         return [g.spawn for g in self.humans for _ in range(g.count)]
+
+
+# ------------------------------------------------------------------------------ obstacle geometry
+def obstacle_edges(obstacles: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The edges of ``obstacles`` (vertex sequences) as segments ``(k, 4)`` ``x1, y1, x2, y2``
+    and, per edge, the polygon it bounds ``(k,)`` int64: ``i + 1`` for an edge of polygon
+    ``obstacles[i]``, ``0`` for a wall. A polygon's edges are consecutive, the closing one
+    last; a two-vertex obstacle is one segment.
+
+    The one edge list of every consumer: the world's contacts, distances and ray casts, the
+    humans' wall kernels and spawn rules (:mod:`crowdnav_mz._kernels`), the crowd models'
+    walls (``CrowdSpec.walls``). ORCA builds its obstacle tree from the same vertex lists.
+    """
+    segs: list[tuple[float, float, float, float]] = []
+    polygon: list[int] = []
+    for i, verts in enumerate(obstacles):
+        v = [(float(p[0]), float(p[1])) for p in verts]
+        pairs = [(v[0], v[1])] if len(v) == 2 else list(zip(v, v[1:] + v[:1]))
+        segs += [(a[0], a[1], b[0], b[1]) for a, b in pairs]
+        polygon += [0 if len(v) == 2 else i + 1] * len(pairs)
+    return (np.array(segs, dtype=np.float64).reshape(-1, 4), np.array(polygon, dtype=np.int64))
+
+
+def obstacle_shape_error(vertices: Any) -> str | None:
+    """Why ``vertices`` (a sequence of ``(x, y)``) is not an obstacle, or ``None`` when it is one.
+
+    An obstacle is either a wall — two distinct vertices, one segment — or a simple polygon —
+    three or more vertices in either orientation, closed implicitly from the last vertex back to
+    the first. Refused: fewer than two vertices, non-finite coordinates, a vertex equal to the
+    next one (a zero-length wall or edge; for a polygon also the last equal to the first: the
+    closing edge is implied, so repeating the first vertex is an error, not a no-op), all
+    vertices on one line (zero area, :data:`DEGENERATE_REL_TOL`), an edge folding back over the
+    previous one, and two non-adjacent edges that cross or touch (self-intersection).
+    The check is quadratic in the vertex count, so its answers are cached (every world and
+    crowd model of a scenario asks about the same shapes).
+    """
+    return _shape_error(tuple((float(p[0]), float(p[1])) for p in vertices))
+
+
+@functools.lru_cache(maxsize=1024)
+def _shape_error(v: tuple[tuple[float, float], ...]) -> str | None:
+    n = len(v)
+    if n < 2:
+        return f"needs at least two [x, y] vertices, got {n}"
+    for j, p in enumerate(v):
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return f"vertices[{j}] is not finite ({_fmt_point(p)})"
+    if n == 2:
+        if v[0] == v[1]:
+            return f"zero-length wall: vertices[1] equals vertices[0] ({_fmt_point(v[0])})"
+        return None
+    for j in range(n - 1):
+        if v[j] == v[j + 1]:
+            return (f"vertices[{j + 1}] repeats vertices[{j}] ({_fmt_point(v[j])}):"
+                    " a zero-length edge")
+    if v[-1] == v[0]:
+        return (f"vertices[{n - 1}] repeats vertices[0] ({_fmt_point(v[0])}): a polygon closes"
+                " by itself, leave the repeated first vertex out")
+    if _collinear(v):
+        return "zero area: all its vertices lie on one line (a wall has two vertices)"
+    for j in range(n):
+        u = _sub(v[j], v[j - 1])
+        w = _sub(v[(j + 1) % n], v[j])
+        if _cross(u, w) == 0.0 and u[0] * w[0] + u[1] * w[1] < 0.0:
+            return f"self-intersecting: it folds back on itself at vertices[{j}]"
+    for a in range(n):
+        for b in range(a + 2, n):
+            if a == 0 and b == n - 1:
+                continue                              # adjacent through the closing edge
+            if _segments_meet(v[a], v[(a + 1) % n], v[b], v[(b + 1) % n]):
+                return (f"self-intersecting: edge vertices[{a}]-vertices[{(a + 1) % n}] meets edge"
+                        f" vertices[{b}]-vertices[{(b + 1) % n}]")
+    return None
+
+
+def _fmt_point(p: tuple[float, float]) -> str:
+    return f"[{p[0]!r}, {p[1]!r}]"
+
+
+def _sub(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    return (a[0] - b[0], a[1] - b[1])
+
+
+def _cross(u: tuple[float, float], w: tuple[float, float]) -> float:
+    return u[0] * w[1] - u[1] * w[0]
+
+
+def _collinear(v: tuple[tuple[float, float], ...]) -> bool:
+    """Every vertex within ``DEGENERATE_REL_TOL`` of the polygon's size from the line through
+    ``v[0]`` and the vertex farthest from it."""
+    far = max(v, key=lambda p: math.hypot(*_sub(p, v[0])))
+    d = _sub(far, v[0])
+    size = math.hypot(*d)
+    return all(abs(_cross(d, _sub(p, v[0]))) <= DEGENERATE_REL_TOL * size * size for p in v)
+
+
+def _segments_meet(p1, p2, q1, q2) -> bool:
+    """Whether the closed segments ``p1 p2`` and ``q1 q2`` share a point (orientation tests;
+    a zero orientation with the point on the other segment is a touch)."""
+    def on(a, b, c) -> bool:          # c, collinear with a b, lies within its bounding box
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    d1 = _cross(_sub(q2, q1), _sub(p1, q1))
+    d2 = _cross(_sub(q2, q1), _sub(p2, q1))
+    d3 = _cross(_sub(p2, p1), _sub(q1, p1))
+    d4 = _cross(_sub(p2, p1), _sub(q2, p1))
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
+        return True
+    return ((d1 == 0 and on(q1, q2, p1)) or (d2 == 0 and on(q1, q2, p2))
+            or (d3 == 0 and on(p1, p2, q1)) or (d4 == 0 and on(p1, p2, q2)))
 
 
 # --------------------------------------------------------------------------------------- loading
@@ -239,16 +384,27 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
 
 
 def _read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
+    """The text of a scenario file (a ``.toml`` path or any existing file) or of a shipped
+    scenario (a name), and the source it is reported under."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or path.is_file():
+        if path.is_dir():
+            raise ScenarioError(f"scenario file {str(path)!r} is a directory, not a scenario file")
         if not path.is_file():
             raise ScenarioError(f"scenario file {str(path)!r} does not exist")
-        return path.read_text(), str(path)
+        try:
+            return path.read_text(encoding="utf-8"), str(path)
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"scenario file {str(path)!r} is not UTF-8 text: {exc}") from exc
+        except OSError as exc:
+            raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc.strerror}") from exc
     name = str(name_or_path)
     resource = resources.files("crowdnav_mz.scenarios") / f"{name}.toml"
     if not resource.is_file():
+        what = f"{name!r} is a directory, not a scenario file" if path.is_dir() else \
+            f"unknown scenario {name!r}"
         raise ScenarioError(
-            f"unknown scenario {name!r}; shipped scenarios: {', '.join(available_scenarios())}"
+            f"{what}; shipped scenarios: {', '.join(available_scenarios())}"
             " (or give a path to a .toml file)"
         )
     return resource.read_text(), name
@@ -275,16 +431,30 @@ def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
         )
 
 
-def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+_BOUNDS = {"length": (COORDINATE_LIMIT_M, "COORDINATE_LIMIT_M", " m"),
+           "speed": (MAX_SPEED_MPS, "MAX_SPEED_MPS", " m/s")}
+"""Upper bounds of ``_number(..., bound=...)``: value, the constant's name, unit."""
+
+
+def _number(value: Any, key: str, *, positive: bool = False, nonneg: bool = False,
+            bound: str | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(f"{key} must be a number, got {value!r}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:                       # an integer beyond the float range
+        x = math.inf
     if not math.isfinite(x):
         raise ScenarioError(f"{key} must be finite, got {value!r}")
     if positive and x <= 0:
         raise ScenarioError(f"{key} must be > 0, got {value!r}")
     if nonneg and x < 0:
         raise ScenarioError(f"{key} must be >= 0, got {value!r}")
+    if bound is not None:
+        limit, name, unit = _BOUNDS[bound]
+        if abs(x) > limit:
+            allowed = f"<= {limit:g}" if positive or nonneg else f"within ±{limit:g}"
+            raise ScenarioError(f"{key} must be {allowed}{unit} (scenario.{name}), got {value!r}")
     return x
 
 
@@ -297,18 +467,21 @@ def _integer(value: Any, key: str, *, minimum: int = 0) -> int:
 
 
 def _point(value: Any, key: str) -> tuple[float, float]:
+    """A position ``[x, y]``, each coordinate within ``±COORDINATE_LIMIT_M``."""
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ScenarioError(f"{key} must be a pair [x, y], got {value!r}")
-    return (_number(value[0], f"{key}[0]"), _number(value[1], f"{key}[1]"))
+    return (_number(value[0], f"{key}[0]", bound="length"),
+            _number(value[1], f"{key}[1]", bound="length"))
 
 
-def _range(value: Any, key: str) -> tuple[float, float] | None:
-    """``[low, high]`` with ``0 < low <= high``, or ``None`` when not given."""
+def _range(value: Any, key: str, bound: str) -> tuple[float, float] | None:
+    """``[low, high]`` with ``0 < low <= high`` (both within ``bound``), or ``None``."""
     if value is None:
         return None
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ScenarioError(f"{key} must be a pair [low, high], got {value!r}")
-    lo, hi = _number(value[0], f"{key}[0]", positive=True), _number(value[1], f"{key}[1]", positive=True)
+    lo = _number(value[0], f"{key}[0]", positive=True, bound=bound)
+    hi = _number(value[1], f"{key}[1]", positive=True, bound=bound)
     if lo > hi:
         raise ScenarioError(f"{key} must have low <= high, got {value!r}")
     return (lo, hi)
@@ -337,9 +510,17 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
     if not isinstance(description, str):
         raise ScenarioError(f"description must be a string, got {description!r}")
     dt = _number(data.get("time_step_s", 0.25), "time_step_s", positive=True)
+    lo, hi = TIME_STEP_RANGE_S
+    if not lo <= dt <= hi:
+        raise ScenarioError(f"time_step_s must be between {lo:g} and {hi:g} s"
+                            f" (scenario.TIME_STEP_RANGE_S), got {dt!r}")
     limit = _number(data.get("time_limit_s", 30.0), "time_limit_s", positive=True)
     if limit < dt:
         raise ScenarioError(f"time_limit_s ({limit}) must be at least time_step_s ({dt})")
+    if limit / dt > MAX_EPISODE_STEPS:
+        raise ScenarioError(f"time_limit_s / time_step_s = {limit:g} / {dt:g} = {limit / dt:.6g}"
+                            f" steps; an episode may have at most {MAX_EPISODE_STEPS}"
+                            " (scenario.MAX_EPISODE_STEPS): lower time_limit_s or raise time_step_s")
 
     r = data.get("robot", {})
     if not isinstance(r, dict):
@@ -347,8 +528,10 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
     _check_keys(r, set(RobotSpec.__dataclass_fields__), "robot.")
     d = RobotSpec()
     robot = RobotSpec(
-        radius_m=_number(r.get("radius_m", d.radius_m), "robot.radius_m", positive=True),
-        v_pref_mps=_number(r.get("v_pref_mps", d.v_pref_mps), "robot.v_pref_mps", positive=True),
+        radius_m=_number(r.get("radius_m", d.radius_m), "robot.radius_m", positive=True,
+                         bound="length"),
+        v_pref_mps=_number(r.get("v_pref_mps", d.v_pref_mps), "robot.v_pref_mps", positive=True,
+                           bound="speed"),
         start=_point(r.get("start", d.start), "robot.start"),
         goal=_point(r.get("goal", d.goal), "robot.goal"),
         heading_rad=_number(r.get("heading_rad", d.heading_rad), "robot.heading_rad"),
@@ -371,18 +554,26 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
         group = HumanGroup(
             count=_integer(g["count"], f"{where}count"),
             spawn=_choice(g["spawn"], f"{where}spawn", SPAWN_RULES),
-            radius_m=_number(g.get("radius_m", dg.radius_m), f"{where}radius_m", positive=True),
-            v_pref_mps=_number(g.get("v_pref_mps", dg.v_pref_mps), f"{where}v_pref_mps", positive=True),
+            radius_m=_number(g.get("radius_m", dg.radius_m), f"{where}radius_m", positive=True,
+                             bound="length"),
+            v_pref_mps=_number(g.get("v_pref_mps", dg.v_pref_mps), f"{where}v_pref_mps",
+                               positive=True, bound="speed"),
             circle_radius_m=_number(g.get("circle_radius_m", dg.circle_radius_m),
-                                    f"{where}circle_radius_m", positive=True),
-            noise_m=_number(g.get("noise_m", dg.noise_m), f"{where}noise_m", nonneg=True),
+                                    f"{where}circle_radius_m", positive=True, bound="length"),
+            noise_m=_number(g.get("noise_m", dg.noise_m), f"{where}noise_m", nonneg=True,
+                            bound="length"),
             square_width_m=_number(g.get("square_width_m", dg.square_width_m),
-                                   f"{where}square_width_m", positive=True),
+                                   f"{where}square_width_m", positive=True, bound="length"),
             square_height_m=(None if g.get("square_height_m") is None else
-                             _number(g["square_height_m"], f"{where}square_height_m", positive=True)),
-            radius_range_m=_range(g.get("radius_range_m"), f"{where}radius_range_m"),
-            v_pref_range_mps=_range(g.get("v_pref_range_mps"), f"{where}v_pref_range_mps"),
+                             _number(g["square_height_m"], f"{where}square_height_m",
+                                     positive=True, bound="length")),
+            radius_range_m=_range(g.get("radius_range_m"), f"{where}radius_range_m", "length"),
+            v_pref_range_mps=_range(g.get("v_pref_range_mps"), f"{where}v_pref_range_mps",
+                                    "speed"),
         )
+        if group.spawn == "circle":
+            _check_extent(group.circle_radius_m + group.noise_m,
+                          f"{where}circle_radius_m + {where}noise_m")
         groups.append(group)
 
     c = data.get("crowd", {})
@@ -403,10 +594,13 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
         new_goal_clearance_m=_number(c.get("new_goal_clearance_m", dc.new_goal_clearance_m),
                                      "crowd.new_goal_clearance_m", nonneg=True),
         new_goal_circle_radius_m=_number(c.get("new_goal_circle_radius_m", dc.new_goal_circle_radius_m),
-                                         "crowd.new_goal_circle_radius_m", positive=True),
+                                         "crowd.new_goal_circle_radius_m", positive=True,
+                                         bound="length"),
         new_goal_noise_m=_number(c.get("new_goal_noise_m", dc.new_goal_noise_m),
-                                 "crowd.new_goal_noise_m", nonneg=True),
+                                 "crowd.new_goal_noise_m", nonneg=True, bound="length"),
     )
+    _check_extent(crowd.new_goal_circle_radius_m + crowd.new_goal_noise_m,
+                  "crowd.new_goal_circle_radius_m + crowd.new_goal_noise_m")
 
     w = data.get("reward", {})
     if not isinstance(w, dict):
@@ -433,14 +627,47 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
         verts = o.get("vertices")
         if not isinstance(verts, list) or len(verts) < 2:
             raise ScenarioError(f"obstacles[{i}].vertices must list at least two [x, y] points")
-        obstacles.append(Obstacle(tuple(_point(v, f"obstacles[{i}].vertices[{j}]")
-                                        for j, v in enumerate(verts))))
+        obstacle = Obstacle(tuple(_point(v, f"obstacles[{i}].vertices[{j}]")
+                                  for j, v in enumerate(verts)))
+        problem = obstacle_shape_error(obstacle.vertices)
+        if problem is not None:
+            raise ScenarioError(f"obstacles[{i}].vertices: {problem}")
+        obstacles.append(obstacle)
 
     scenario = Scenario(name=name, description=description, time_step_s=dt, time_limit_s=limit,
                         robot=robot, humans=tuple(groups), crowd=crowd, reward=reward,
                         obstacles=tuple(obstacles), source=source)
     _check_capacity(scenario)
+    _check_robot_clear_of_obstacles(scenario)
     return scenario
+
+
+def _check_extent(extent: float, key: str) -> None:
+    """A spawn region reaching ``extent`` from the origin stays within the coordinate bound."""
+    if extent > COORDINATE_LIMIT_M:
+        raise ScenarioError(f"{key} = {extent:g} m must be <= {COORDINATE_LIMIT_M:g} m"
+                            " (scenario.COORDINATE_LIMIT_M)")
+
+
+def _check_robot_clear_of_obstacles(s: Scenario) -> None:
+    """The robot's start and goal are outside every obstacle and at least ``robot.radius_m``
+    from its edges (the distance of :func:`crowdnav_mz._kernels.signed_wall_distance`, the one
+    the world's contact test uses): otherwise an episode collides at its first step, or its
+    goal cannot be reached."""
+    if not s.obstacles:
+        return
+    from crowdnav_mz import _kernels
+
+    r = s.robot.radius_m
+    for i, o in enumerate(s.obstacles):
+        walls, closed = obstacle_edges([o.vertices])
+        for key, point in (("robot.start", s.robot.start), ("robot.goal", s.robot.goal)):
+            d = float(_kernels.signed_wall_distance(point[0], point[1], walls, closed))
+            if d < 0.0:
+                raise ScenarioError(f"{key} {_fmt_point(point)} is inside obstacles[{i}]")
+            if d < r:
+                raise ScenarioError(f"{key} {_fmt_point(point)} is {d:.6g} m from obstacles[{i}],"
+                                    f" closer than robot.radius_m = {r:g}")
 
 
 def _check_capacity(s: Scenario) -> None:

@@ -5,6 +5,15 @@ State lives in numpy arrays, in one place (:attr:`World.position`, :attr:`World.
 A step integrates commanded velocities exactly, ``p ← p + v·dt``, as the reference world does
 (agents are kinematic: they move at the velocity they are given; nothing pushes them).
 
+Obstacles are walls (two vertices: one segment) or simple polygons (three or more vertices,
+convex or not), checked by :func:`crowdnav_mz.scenario.obstacle_shape_error`. Each means its
+real shape to every query, the same edges the humans' wall kernels and ORCA use
+(:func:`crowdnav_mz.scenario.obstacle_edges`): in pymunk every edge is a radius-0
+:class:`pymunk.Segment` (never a :class:`pymunk.Poly`, which would fill the convex hull), and
+"inside a polygon" is the exact even-odd test of
+:func:`crowdnav_mz._kernels.signed_wall_distance`, so a circle wholly inside a polygon is in
+contact with it and a circle in a U-shaped polygon's opening is not.
+
 The pymunk :class:`pymunk.Space` mirrors that state for geometric queries — contacts with
 obstacles (swept circles over the step), nearest-obstacle distances and ray casts. Its kinematic
 bodies are synchronised from the arrays lazily, the first time a query needs them after a step,
@@ -21,6 +30,9 @@ from collections.abc import Sequence
 
 import numpy as np
 import pymunk
+
+from crowdnav_mz import _kernels
+from crowdnav_mz.scenario import obstacle_edges, obstacle_shape_error
 
 AGENT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
@@ -53,7 +65,9 @@ class World:
     radii:
         ``(n_agents,)`` agent radii in metres (agent 0 is the robot).
     obstacles:
-        Sequences of ``(x, y)`` vertices: two make a wall segment, three or more a polygon.
+        Sequences of ``(x, y)`` vertices: two make a wall segment, three or more a simple
+        polygon (either orientation, closed implicitly; convex or not). A degenerate or
+        self-intersecting one raises :class:`ValueError` naming ``obstacles[k]``.
     time_step_s:
         The step of :meth:`integrate`.
     """
@@ -82,15 +96,18 @@ class World:
             self.space.add(body, shape)
             self.bodies.append(body)
             self.circles.append(shape)
-        self.obstacle_shapes: list[pymunk.Shape] = []
         self.obstacles = [np.asarray(o, dtype=np.float64) for o in obstacles]
-        for verts in self.obstacles:
+        for k, verts in enumerate(self.obstacles):
             if verts.ndim != 2 or verts.shape[1] != 2 or len(verts) < 2:
-                raise ValueError(f"an obstacle needs at least two (x, y) vertices, got {verts!r}")
-            if len(verts) == 2:
-                shape = pymunk.Segment(self.space.static_body, tuple(verts[0]), tuple(verts[1]), 0.0)
-            else:
-                shape = pymunk.Poly(self.space.static_body, [tuple(v) for v in verts])
+                raise ValueError(f"obstacles[{k}] needs at least two (x, y) vertices, got {verts!r}")
+            problem = obstacle_shape_error(verts.tolist())
+            if problem is not None:
+                raise ValueError(f"obstacles[{k}]: {problem}")
+        # Every obstacle edge (k, 4) and the polygon it bounds (k,) (0: a wall).
+        self.walls, self.wall_polygon = obstacle_edges(self.obstacles)
+        self.obstacle_shapes: list[pymunk.Shape] = []
+        for x1, y1, x2, y2 in self.walls.tolist():
+            shape = pymunk.Segment(self.space.static_body, (x1, y1), (x2, y2), 0.0)
             shape.filter = pymunk.ShapeFilter(categories=OBSTACLE_CATEGORY)
             self.space.add(shape)
             self.obstacle_shapes.append(shape)
@@ -156,7 +173,9 @@ class World:
 
     def obstacle_contact_during_step(self, agent: int) -> bool:
         """Whether ``agent``'s circle, swept from its previous to its current position, touches
-        an obstacle (pymunk segment query with the agent's radius)."""
+        an obstacle: the swept circle meets an edge (pymunk segment query with the agent's
+        radius against the edge segments), or the circle ends inside a polygon (a sweep that
+        meets no edge stays wholly inside or wholly outside each polygon)."""
         if not self.obstacle_shapes:
             return False
         a = tuple(self.prev_position[agent])
@@ -164,27 +183,32 @@ class World:
         r = float(self.radius[agent])
         if self.space.segment_query_first(a, b, r, _OBSTACLES_ONLY) is not None:
             return True
-        # A circle that starts inside a polygon is not reported by the segment query.
         return self.obstacle_distance(agent) < 0.0
 
     def obstacle_distance(self, agent: int, max_distance: float = 1e3) -> float:
-        """Surface distance (m) from ``agent``'s circle to the nearest obstacle (inf if none)."""
+        """Surface distance (m) from ``agent``'s circle to the nearest obstacle: the centre's
+        distance to the nearest edge (negated when the centre is inside a polygon) minus the
+        radius, so negative on contact; inf with no obstacle within ``max_distance``. It is
+        :func:`crowdnav_mz._kernels.signed_wall_distance`, the humans' wall distance."""
         if not self.obstacle_shapes:
             return float("inf")
-        info = self.space.point_query_nearest(tuple(self.position[agent]), max_distance,
-                                              _OBSTACLES_ONLY)
-        if info is None:
+        x, y = self.position[agent].tolist()
+        d = float(_kernels.signed_wall_distance(x, y, self.walls, self.wall_polygon))
+        if d > max_distance:
             return float("inf")
-        return float(info.distance) - float(self.radius[agent])
+        return d - float(self.radius[agent])
 
     def ray_cast(self, origin: Sequence[float], angles: np.ndarray, max_range_m: float,
                  include_agents: bool = True, exclude: int | None = None) -> np.ndarray:
         """Distances along rays from ``origin`` at world-frame ``angles`` to the first agent or
-        obstacle hit, ``max_range_m`` where nothing is hit. ``exclude`` skips one agent (the one
-        casting the rays)."""
+        obstacle edge hit, ``max_range_m`` where nothing is hit (0 on every ray when ``origin``
+        is inside a polygon). ``exclude`` skips one agent (the one casting the rays)."""
         self.sync()
         angles = np.asarray(angles, dtype=np.float64)
         ox, oy = float(origin[0]), float(origin[1])
+        if self.obstacle_shapes and _kernels.signed_wall_distance(ox, oy, self.walls,
+                                                                  self.wall_polygon) < 0.0:
+            return np.zeros(angles.shape)
         mask = OBSTACLE_CATEGORY | (AGENT_CATEGORY if include_agents else 0)
         filt = pymunk.ShapeFilter(mask=mask)
         skip = None if exclude is None else list(self.bodies[exclude].shapes)[0]

@@ -12,7 +12,10 @@ linear programme 3. This module reproduces all three steps:
 * :func:`build_obstacles` (Python, once per scenario): RVO2's ``addObstacle`` and
   ``buildObstacleTreeRecursive``, splitting included, into flat arrays (:class:`Obstacles`).
   Polygons may be given in either orientation; they are turned counter-clockwise, as RVO2
-  requires.
+  requires. Obstacles are the scenario's: walls or simple polygons, convex or not; anything
+  :func:`crowdnav_mz.scenario.obstacle_shape_error` refuses (repeated vertices, zero area,
+  self-intersection, non-finite coordinates) raises :class:`ValueError` here too, so ORCA, the
+  world and the other crowd models never see different shapes.
 * :func:`obstacle_neighbors` (numba): ``queryObstacleTreeRecursive`` and
   ``insertObstacleNeighbor``, with an explicit stack in RVO2's visiting order.
 * :func:`obstacle_orca_lines` (numba): the obstacle part of ``Agent::computeNewVelocity``.
@@ -28,6 +31,8 @@ from typing import Sequence
 
 import numba
 import numpy as np
+
+from crowdnav_mz.scenario import obstacle_shape_error
 
 RVO_EPSILON = 1e-5
 
@@ -61,9 +66,13 @@ def _left_of(a, b, c) -> float:
 
 
 def build_obstacles(polygons: Sequence[Sequence[Sequence[float]]], *,
-                    keep_orientation: bool = False) -> Obstacles:
+                    keep_orientation: bool = False, check_shapes: bool = True) -> Obstacles:
     """RVO2's obstacle list and k-d tree for ``polygons`` (each a sequence of ``(x, y)``; two
-    vertices make a wall). Polygons are made counter-clockwise unless ``keep_orientation``."""
+    vertices make a wall, more a simple polygon). Polygons are made counter-clockwise unless
+    ``keep_orientation``. Raises :class:`ValueError` naming ``obstacles[k]`` for a shape
+    :func:`crowdnav_mz.scenario.obstacle_shape_error` refuses; ``check_shapes=False`` keeps
+    RVO2's own leniency instead (any finite vertex list without a zero-length edge: the RVO2
+    reference scenes include self-intersecting polygons), for comparisons with RVO2 only."""
     point: list[list[float]] = []
     nxt: list[int] = []
     prv: list[int] = []
@@ -71,10 +80,14 @@ def build_obstacles(polygons: Sequence[Sequence[Sequence[float]]], *,
     convex: list[bool] = []
     for k, poly in enumerate(polygons):
         v = [list(map(float, p)) for p in poly]
-        if len(v) < 2 or any(len(p) != 2 for p in v):
-            raise ValueError(f"obstacle {k} needs at least two (x, y) vertices, got {poly!r}")
-        if not all(math.isfinite(c) for p in v for c in p):
-            raise ValueError(f"obstacle {k} has a non-finite vertex")
+        if any(len(p) != 2 for p in v):
+            raise ValueError(f"obstacles[{k}] must be a sequence of (x, y) vertices, got {poly!r}")
+        if check_shapes:
+            problem = obstacle_shape_error(v)
+            if problem is not None:
+                raise ValueError(f"obstacles[{k}]: {problem}")
+        elif len(v) < 2 or not all(math.isfinite(c) for p in v for c in p):
+            raise ValueError(f"obstacles[{k}] needs at least two finite (x, y) vertices")
         if len(v) > 2 and not keep_orientation:
             area = sum(a[0] * b[1] - a[1] * b[0] for a, b in zip(v, v[1:] + v[:1]))
             if area < 0:
@@ -88,7 +101,7 @@ def build_obstacles(polygons: Sequence[Sequence[Sequence[float]]], *,
             d = np.subtract(v[(i + 1) % m], v[i])
             n = float(np.hypot(*d))
             if n == 0.0:
-                raise ValueError(f"obstacle {k} has two equal consecutive vertices")
+                raise ValueError(f"obstacles[{k}]: vertices[{(i + 1) % m}] repeats vertices[{i}]")
             unit.append((d / n).tolist())
             convex.append(True if m == 2 else _left_of(v[(i - 1) % m], v[i], v[(i + 1) % m]) >= 0.0)
 

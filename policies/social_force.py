@@ -41,8 +41,9 @@ Parameters (:class:`SocialForce`, SPEC section 3 defaults)
 ``u0=10.0``                wall potential strength U0 (m²/s²)
 ``wall_range_m=0.2``       wall potential range R
 ``max_speed_factor=1.0``   speed limit as a multiple of each human's ``v_pref``
-``walls=None``             wall segments ``(k, 4)``: ``x1, y1, x2, y2`` in metres, besides
-                           the scenario's obstacles (their edges, from ``bind(spec)``)
+``walls=None``             wall segments ``(k, 4)``: ``x1, y1, x2, y2`` in metres, each of
+                           length > 0, besides the scenario's obstacles (their edges, the
+                           closing edge of a polygon included, from ``bind(spec)``)
 
 The model is deterministic: ``reset`` only reseeds the (unused) generator.
 """
@@ -197,6 +198,9 @@ class SocialForce(HumanPolicy):
                              f" got shape {w.shape}")
         if not np.isfinite(w).all():
             raise ValueError("SocialForce walls must be finite")
+        zero = np.flatnonzero((w[:, 0] == w[:, 2]) & (w[:, 1] == w[:, 3]))
+        if len(zero):                  # the world refuses zero-length walls: so does the crowd
+            raise ValueError(f"SocialForce walls[{zero[0]}] has zero length ({w[zero[0]].tolist()})")
         return np.ascontiguousarray(w)
 
     def bind(self, spec: CrowdSpec) -> None:

@@ -40,7 +40,8 @@ def test_polygon_interiors_are_rejected():
 
     s = load_scenario("doorway")
     w, c = s.wall_segments(), s.wall_closed()
-    assert w.shape == (8, 4) and c.all()
+    assert w.shape == (8, 4) and c.tolist() == [1] * 4 + [2] * 4      # obstacles[i] -> i + 1
+    assert load_scenario("corridor").wall_closed().tolist() == [0, 0]  # walls bound no polygon
     assert not clear_of_obstacles(-3.0, 0.0, 0.0, w, c)        # inside the left box
     assert clear_of_obstacles(0.0, 0.0, 0.5, w, c)             # in the door, 0.7 from both boxes
     assert not clear_of_obstacles(0.0, 0.0, 0.8, w, c)

@@ -42,10 +42,11 @@ def _step(ob, agents, dt):
 
 def test_obstacle_scenes_match_rvo2():
     """300 random RVO2 scenes (1–8 agents, 1–3 walls or convex/non-convex polygons): every new
-    velocity within 1e-5 m/s of RVO2's (its float32 rounding; measured worst 6.5e-7)."""
+    velocity within 1e-5 m/s of RVO2's (its float32 rounding; measured worst 6.5e-7). A few of
+    the random polygons self-intersect, which RVO2 takes and the scenario refuses."""
     worst = 0.0
     for scene in DATA["scenes"]:
-        ob = build_obstacles(scene["obstacles"])
+        ob = build_obstacles(scene["obstacles"], check_shapes=False)
         got = _step(ob, scene["agents"], scene["time_step"])
         worst = max(worst, float(np.abs(got - np.array(scene["rvo2_new_velocities"])).max()))
     assert worst < 1e-5
@@ -94,9 +95,10 @@ def test_tree_splits_edges_that_cross_a_supporting_line_and_orientation_is_norma
     np.testing.assert_allclose(_step(cw, [agent], 0.25), _step(ob, [agent], 0.25))
     # walking straight at the box, the agent is slowed before it (a hard constraint)
     assert _step(ob, [agent], 0.25)[0, 1] < 0.8
-    with pytest.raises(ValueError, match="obstacle 0 needs at least two"):
+    with pytest.raises(ValueError, match=r"obstacles\[0\]: needs at least two \[x, y\] vertices, got 1"):
         build_obstacles([[[0.0, 0.0]]])
-    with pytest.raises(ValueError, match="ORCA obstacles: obstacle 0 has two equal consecutive"):
+    with pytest.raises(ValueError, match=r"ORCA obstacles: obstacles\[0\]: zero-length wall: vertices\[1\]"
+                                         r" equals vertices\[0\] \(\[0.0, 0.0\]\)"):
         ORCA(obstacles=[[[0.0, 0.0], [0.0, 0.0]]])
 
 

@@ -74,8 +74,41 @@ def test_ray_cast_hits_agents_and_walls():
 def test_bad_world_input():
     with pytest.raises(ValueError, match="radii"):
         World(np.array([0.3, -0.1]))
-    with pytest.raises(ValueError, match="at least two"):
+    with pytest.raises(ValueError, match=r"obstacles\[0\] needs at least two \(x, y\) vertices"):
         World(np.array([0.3]), obstacles=[[(0.0, 0.0)]])
+    with pytest.raises(ValueError, match=r"obstacles\[1\]: vertices\[1\] repeats vertices\[0\]"):
+        World(np.array([0.3]), obstacles=[[(0.0, 0.0), (1.0, 0.0)], [(1, 1), (1, 1), (1, 1)]])
+
+
+def test_convex_polygons_behave_as_pymunk_polys_did():
+    """Edges plus the exact inside test give a convex polygon the contacts and signed distances
+    of a pymunk Poly (the world's former shape): the shipped doorway's boxes are unchanged."""
+    import pymunk
+
+    box = [(0.7, -0.1), (6.0, -0.1), (6.0, 0.1), (0.7, 0.1)]
+    space = pymunk.Space()
+    poly = pymunk.Poly(space.static_body, box)
+    space.add(poly)
+    w = World(np.array([0.3]), obstacles=[box], time_step_s=0.25)
+    rng = np.random.default_rng(0)
+    for p0, v in zip(rng.uniform([0.0, -1.0], [7.0, 1.0], (400, 2)), rng.uniform(-1, 1, (400, 2))):
+        w.set_state(p0[None])
+        w.integrate(v[None])
+        ref_d = space.point_query_nearest(tuple(w.position[0]), 1e3, pymunk.ShapeFilter()).distance
+        assert w.obstacle_distance(0) == pytest.approx(ref_d - 0.3, abs=1e-9)
+        ref_hit = (space.segment_query_first(tuple(p0), tuple(w.position[0]), 0.3,
+                                             pymunk.ShapeFilter()) is not None or ref_d < 0.3)
+        assert w.obstacle_contact_during_step(0) == ref_hit
+
+
+def test_overlapping_polygons_mean_their_union():
+    a = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0)]
+    b = [(1.0, 0.0), (3.0, 0.0), (3.0, 2.0), (1.0, 2.0)]
+    w = World(np.array([0.05]), obstacles=[a, b])
+    for x, inside in ((0.5, True), (1.5, True), (2.5, True), (3.5, False)):
+        w.set_state(np.array([[x, 1.0]]))
+        w.integrate(np.zeros((1, 2)))
+        assert w.obstacle_contact_during_step(0) == inside, x
 
 
 def test_robot_hitting_a_scenario_wall_is_a_collision(scenario_file):
