@@ -1,4 +1,5 @@
-"""Checkpoints: small, self-describing files that rebuild a trained robot.
+"""Checkpoints: small, self-describing files that rebuild a trained robot — and the one place
+where the suite reads any file that ``torch.save`` wrote.
 
 A checkpoint (``torch.save`` of a plain dict, written atomically: temporary file, then
 ``os.replace``) holds ``format`` (``"crowdnav-mz/checkpoint"``), ``version``, ``label``,
@@ -8,24 +9,90 @@ A checkpoint (``torch.save`` of a plain dict, written atomically: temporary file
 (e.g. the validation summary) and ``networks`` (Q network, state predictor, curiosity weights).
 The training-state file of ``--resume`` is a separate, larger file (replay buffer, optimisers,
 random generators): see :mod:`crowdnav_mz.train`.
+
+Files are data
+--------------
+Every file of the suite — robot checkpoints, learned-crowd checkpoints
+(:mod:`crowdnav_mz.policies.learned`) and the ``resume.pt`` of both trainers — is read by
+:func:`load_data`: ``torch.load(weights_only=True)``, which builds tensors, numbers, strings and
+containers and nothing else, so a file can never run code while it is read. The only other
+types it builds are numpy arrays and their dtypes, which resume files written before they
+stored tensors hold. Each file names its kind in ``format``
+(:data:`KINDS`); a file of another kind, or no file of ours at all (a crafted pickle, a
+truncated or empty file, random bytes), is refused with a ``ValueError`` that names the path,
+what it is not, and what it is where that can be told.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Mapping
 
-import torch
-
-from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
-from crowdnav_mz.agents.networks import ModelConfig
-from crowdnav_mz.scenario import RewardSpec
+if TYPE_CHECKING:
+    from crowdnav_mz.agents.d3qn import D3QNLearner
 
 FORMAT = "crowdnav-mz/checkpoint"
 VERSION = 1
+CROWD_FORMAT = "crowdnav-mz/learned-humans"
+"""Learned-crowd checkpoints (``best.pt`` / ``last.pt`` of ``train_humans``)."""
+CROWD_VERSION = 2
+RESUME_FORMAT = "crowdnav-mz/resume"
+"""The training state (``resume.pt``) of ``python -m crowdnav_mz.train``."""
+CROWD_RESUME_FORMAT = "crowdnav-mz/crowd-resume"
+"""The training state (``resume.pt``) of ``python -m crowdnav_mz.train_humans``."""
+RESUME_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A kind of file: what to call it, the version this code reads, where it belongs."""
+
+    noun: str
+    version: int
+    use: str
+
+    @property
+    def name(self) -> str:
+        return f"a {self.noun}"
+
+
+KINDS: dict[str, Kind] = {
+    FORMAT: Kind("robot checkpoint", VERSION,
+                 "robot checkpoints load with --checkpoint"),
+    CROWD_FORMAT: Kind("learned-crowd checkpoint", CROWD_VERSION,
+                       "crowd checkpoints load with --humans learned --humans-checkpoint"),
+    RESUME_FORMAT: Kind("robot training run's resume.pt", RESUME_VERSION,
+                        "resume.pt is read by train --resume; its robot is the run's best.pt or last.pt"),
+    CROWD_RESUME_FORMAT: Kind("crowd training run's resume.pt", RESUME_VERSION,
+                              "resume.pt is read by train_humans --resume; its crowd is the run's"
+                              " best.pt or last.pt"),
+}
+
+# Resume files from before they named their format: recognised by their keys.
+_LEGACY_KEYS = {RESUME_FORMAT: {"run_config", "episode", "learner", "buffer", "rng"},
+                CROWD_RESUME_FORMAT: {"run_config", "update", "net", "optimizer"}}
+
+
+def _numpy_globals() -> list[Any]:
+    """The only types besides torch's own that :func:`load_data` builds: numpy arrays (rebuilt
+    by numpy's ``_reconstruct``) of float32, float64, int64 or bool, as old resume files hold
+    them. None of them runs code."""
+    import numpy as np
+
+    core = getattr(np, "_core", None) or np.core        # numpy 2 renamed numpy.core
+    reconstruct = core.multiarray._reconstruct
+    return [reconstruct, (reconstruct, "numpy.core.multiarray._reconstruct"),  # numpy 1 pickles
+            np.ndarray, np.dtype, type(np.dtype(np.float32)), type(np.dtype(np.int64)),
+            type(np.dtype(np.float64)), type(np.dtype(np.bool_))]
+
+
+class CheckpointWriteError(OSError):
+    """A file could not be written (the disk is full, the directory is read-only, …)."""
 
 
 @dataclass
@@ -37,11 +104,22 @@ class Checkpoint:
     metrics: dict[str, Any]
 
 
+# --- writing -----------------------------------------------------------------------------------
+
+
 def save_torch_atomic(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` to a temporary file in the same directory, then rename over ``path``."""
+    """``torch.save`` to a temporary file in the same directory (``<name>XXXXXXXX.tmp``), then
+    rename over ``path``. If the write fails — a full disk, a read-only directory — the temporary
+    file is removed, ``path`` is left as it was and :class:`CheckpointWriteError` (an ``OSError``)
+    names ``path``."""
+    import torch
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    except OSError as exc:
+        raise CheckpointWriteError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
     os.close(fd)
     try:
         torch.save(obj, tmp)
@@ -49,10 +127,26 @@ def save_torch_atomic(obj: Any, path: str | os.PathLike) -> None:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it private; a checkpoint is not
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:     # torch.save reports failed writes as RuntimeError
+        _unlink(tmp)
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else _first_line(exc)
+        raise CheckpointWriteError(f"cannot write {str(path)!r} (is the disk full?): {reason}") from exc
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _unlink(tmp)
         raise
+
+
+def _unlink(path: str) -> None:
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    line = text[0] if text else type(exc).__name__
+    return line if len(line) <= 160 else line[:157] + "..."
 
 
 def checkpoint_dict(learner: D3QNLearner, *, label: str, scenario: dict[str, Any], episode: int,
@@ -69,7 +163,98 @@ def save_checkpoint(path: str | os.PathLike, learner: D3QNLearner, **info: Any) 
     save_torch_atomic(checkpoint_dict(learner, **info), path)
 
 
+def as_tensors(state: Mapping[str, Any]) -> dict[str, Any]:
+    """``state`` with its numpy arrays as torch tensors (sharing memory), so that a file holding
+    it needs no allow-listed type to load; :func:`as_arrays` undoes it."""
+    import numpy as np
+    import torch
+
+    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in state.items()}
+
+
+def as_arrays(state: Mapping[str, Any]) -> dict[str, Any]:
+    """``state`` with its torch tensors as numpy arrays (numpy arrays stay as they are)."""
+    import torch
+
+    return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in state.items()}
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def kind_of(data: Any) -> str | None:
+    """The format of a loaded file (one of :data:`KINDS`), or None if it is none of ours."""
+    if not isinstance(data, Mapping):
+        return None
+    fmt = data.get("format")
+    if fmt in KINDS:
+        return fmt
+    if fmt is None:
+        for legacy, keys in _LEGACY_KEYS.items():
+            if keys <= set(data):
+                return legacy
+    return None
+
+
+def load_data(path: str | os.PathLike, fmt: str, map_location: str = "cpu") -> dict[str, Any]:
+    """Read the file at ``path`` as data only (see the module docstring) and check that it is of
+    kind ``fmt`` (a key of :data:`KINDS`) in the version this code reads.
+
+    ``FileNotFoundError`` if there is no such file; ``ValueError`` naming the path and what it is
+    not for anything else; ``OSError`` if it cannot be read."""
+    import torch
+
+    kind = KINDS[fmt]
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{kind.noun} {str(path)!r} does not exist")
+    if not path.is_file():
+        raise ValueError(f"{str(path)!r} is not {kind.name}: it is a directory, not a file")
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Detected pickle protocol", UserWarning)
+            with torch.serialization.safe_globals(_numpy_globals()):
+                data = torch.load(path, map_location=map_location, weights_only=True)
+    except OSError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - whatever a weights-only load refuses is not ours
+        raise ValueError(f"{str(path)!r} is not {kind.name}: {_why_unreadable(exc)}") from None
+    found = kind_of(data)
+    if found != fmt:
+        if found is None:
+            raise ValueError(f"{str(path)!r} is not {kind.name}: it is no file of this suite"
+                             f" (no format {fmt!r})")
+        raise ValueError(f"{str(path)!r} is {KINDS[found].name}, not {kind.name}"
+                         f" ({KINDS[found].use})")
+    version = data.get("version", RESUME_VERSION if fmt in _LEGACY_KEYS else None)
+    if version != kind.version:
+        raise ValueError(f"{str(path)!r}: {kind.noun} version"
+                         f" {version!r}, this code reads version {kind.version}")
+    return data
+
+
+def _why_unreadable(exc: Exception) -> str:
+    """One line on why ``torch.load(weights_only=True)`` refused a file."""
+    text = str(exc)
+    code = re.search(r"GLOBAL ([\w.]+)|got <class '([\w.]+)'>", text)
+    if code:
+        name = next(g for g in code.groups() if g)
+        return (f"it holds Python objects ({name}) that would have to run code to load, and files"
+                " are loaded as data only")
+    if isinstance(exc, EOFError):
+        return "it is empty or truncated"
+    if "zip archive" in text or "central directory" in text:
+        return "it is truncated or corrupt (its zip archive is incomplete)"
+    detail = re.search(r"WeightsUnpickler error: \s*(.+)", text)
+    reason = detail.group(1).strip() if detail else _first_line(exc)
+    return f"it is not a torch file, or it is corrupt ({reason})"
+
+
 def learner_from_dict(d: dict[str, Any]) -> D3QNLearner:
+    from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
+    from crowdnav_mz.agents.networks import ModelConfig
+    from crowdnav_mz.scenario import RewardSpec
+
     learner = D3QNLearner(ModelConfig(**d["model"]), TrainConfig(**d["train"]),
                           time_step_s=d["time_step_s"], v_pref=d["v_pref"],
                           reward_weights=RewardSpec(**d["reward_weights"]))
@@ -79,15 +264,10 @@ def learner_from_dict(d: dict[str, Any]) -> D3QNLearner:
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> Checkpoint:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    """A robot checkpoint (:data:`FORMAT`), its learner rebuilt."""
+    d = load_data(path, FORMAT, map_location)
     try:
-        d = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "not ours"
-        raise ValueError(f"{path}: not a readable checkpoint ({exc})") from exc
-    if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a crowdnav-mz checkpoint (no format {FORMAT!r})")
-    if d.get("version") != VERSION:
-        raise ValueError(f"{path}: checkpoint version {d.get('version')!r}, this code reads {VERSION}")
-    return Checkpoint(learner_from_dict(d), d["label"], d["scenario"], d["episode"], d["metrics"])
+        return Checkpoint(learner_from_dict(d), d["label"], d["scenario"], d["episode"], d["metrics"])
+    except (KeyError, TypeError, RuntimeError) as exc:
+        raise ValueError(f"{str(path)!r}: a robot checkpoint with missing or mismatched parts"
+                         f" ({type(exc).__name__}: {_first_line(exc)})") from None

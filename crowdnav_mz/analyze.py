@@ -27,6 +27,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crowdnav_mz.runlog import USER_ERRORS, fail
+
 Z95 = 1.959963984540054
 
 
@@ -203,17 +205,14 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
     the run's learner computes them at that checkpoint, grouped by the robot's distance to its
     goal at the start of the transition (bands split at ``edges`` metres), and what each band's
     mean adds to the TD targets once the run's scale (cap, fade) and centring are applied."""
-    import torch
-
+    from crowdnav_mz.agents.checkpoint import RESUME_FORMAT, as_arrays, load_data
     from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer, TrainConfig
     from crowdnav_mz.agents.networks import ModelConfig
     from crowdnav_mz.scenario import load_scenario
 
     if batches < 1:
         raise ValueError(f"batches must be >= 1, got {batches}")
-    st = torch.load(resume_path, map_location="cpu", weights_only=False)
-    if not isinstance(st, dict) or not {"run_config", "learner", "buffer", "episode"} <= set(st):
-        raise ValueError(f"{resume_path} is not a training run's resume.pt")
+    st = load_data(resume_path, RESUME_FORMAT)
     rc = st["run_config"]
     train_cfg = {"centre_intrinsic": False, **rc["train"]}     # runs from before centring: raw
     tc = TrainConfig(**train_cfg)
@@ -222,7 +221,7 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
                           v_pref=scenario.robot.v_pref_mps, reward_weights=scenario.reward)
     learner.load_training_state(st["learner"])
     learner.intrinsic_weight = tc.intrinsic_weight(int(st["episode"]))
-    buffer = ReplayBuffer.from_state_dict(st["buffer"])
+    buffer = ReplayBuffer.from_state_dict(as_arrays(st["buffer"]))
     rng = np.random.default_rng(seed)
     k = tc.simulated_width
     real, sim, dist = [], [], []
@@ -269,21 +268,27 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--json", default=None, help="write the table as JSON")
     a = p.parse_args(argv)
-    if a.command == "bonus":
-        return _bonus_main(p, a)
-    if a.episodes < 1:
-        p.error(f"--episodes must be >= 1, got {a.episodes}")
     try:
-        import torch
+        if a.command == "bonus":
+            return _bonus_main(a)
+        return _radius_main(a)
+    except USER_ERRORS as exc:
+        fail(p, exc)
 
-        from crowdnav_mz.agents.d3qn import D3QNRobot
 
-        torch.set_num_threads(1)
-        robot = D3QNRobot.from_checkpoint(a.checkpoint)
-        data = radius_samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
-        stats = correlations(data["attention_to_others"], data["radius"], data["seed"])
-    except (ValueError, FileNotFoundError) as exc:
-        p.error(str(exc))
+def _radius_main(a: argparse.Namespace) -> int:
+    import torch
+
+    from crowdnav_mz.agents.d3qn import D3QNRobot
+
+    if a.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
+    if a.first_seed < 0:
+        raise ValueError(f"--first-seed must be >= 0, got {a.first_seed}")
+    torch.set_num_threads(1)
+    robot = D3QNRobot.from_checkpoint(a.checkpoint)
+    data = radius_samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
+    stats = correlations(data["attention_to_others"], data["radius"], data["seed"])
     stats.update(checkpoint=a.checkpoint, scenario=a.scenario, episodes=a.episodes)
     print(f"{stats['n']} steps of {a.episodes} episodes: Pearson r = {stats['pearson']:.3f}"
           f" [{stats['pearson_ci95'][0]:.3f}, {stats['pearson_ci95'][1]:.3f}]"
@@ -306,14 +311,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _bonus_main(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
-    try:
-        import torch
+def _bonus_main(a: argparse.Namespace) -> int:
+    import torch
 
-        torch.set_num_threads(1)
-        t = intrinsic_by_goal_distance(a.resume, a.batches, a.seed)
-    except (ValueError, FileNotFoundError) as exc:
-        p.error(str(exc))
+    torch.set_num_threads(1)
+    t = intrinsic_by_goal_distance(a.resume, a.batches, a.seed)
+
     def f(v, width, sign=""):
         return f"{'—':>{width}}" if v is None else f"{v:>{sign}{width}.4f}"
 

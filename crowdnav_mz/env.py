@@ -209,6 +209,7 @@ class CrowdNavParallelEnv(ParallelEnv):
         self._rng: np.random.Generator | None = None
         self._window = None
         self._trail: list[np.ndarray] = []
+        self._last_event: str | None = None     # None until the first reset: nothing to draw
         self.step_count = 0
         self.human_obs_array = np.zeros((n, self.human_obs_dim), np.float32)
 
@@ -454,13 +455,16 @@ class CrowdNavParallelEnv(ParallelEnv):
 
     # -------------------------------------------------------------------- render
     def render(self):
-        """``rgb_array``: the current frame (uint8, H×W×3); ``human``: shows it in a window."""
+        """``rgb_array``: the current frame (uint8, H×W×3); ``human``: shows it in a window.
+        Before the first :meth:`reset` there is no frame: ``RuntimeError``."""
         if self.render_mode is None:
             import gymnasium
 
             gymnasium.logger.warn("render() called with render_mode=None; pass render_mode"
                                   " 'rgb_array' or 'human' to the constructor")
             return None
+        if self._last_event is None:
+            raise RuntimeError("render() draws the current episode; call reset() before render()")
         from crowdnav_mz.rendering import draw_frame
 
         w = self.world

@@ -38,21 +38,34 @@ from typing import Any
 import numpy as np
 
 from crowdnav_mz import metrics
+from crowdnav_mz.runlog import USER_ERRORS, fail
 from crowdnav_mz.scenario import load_scenario
 from crowdnav_mz.wrappers import RobotEnv
 
 ROBOTS = {"orca": "crowdnav_mz.agents.orca_robot:ORCARobot"}
 
 
+ROBOT_METHODS = ("reset(seed)", "act(obs)")
+"""What a robot agent must have (``bind(env)`` is optional)."""
+
+
 def make_robot(name: str, **params: Any):
-    """A robot agent by name (``orca``) or ``"module:Class"``."""
-    from crowdnav_mz.policies import resolve
+    """A robot agent by name (``orca``) or ``"module:Class"``: a class with ``reset(seed)`` and
+    ``act(obs)``, else ``ValueError`` saying what is missing."""
+    from crowdnav_mz.policies import load_object, missing_methods
 
     target = ROBOTS.get(name, name)
     if ":" not in target:
         raise ValueError(f"unknown robot {name!r}; available: {', '.join(sorted(ROBOTS))}"
                          " (or 'package.module:Class')")
-    return resolve(target)(**params)
+    cls = load_object(target, "robot")
+    if not isinstance(cls, type):
+        raise ValueError(f"robot {name!r} is a {type(cls).__name__}, not a class")
+    missing = missing_methods(cls, ROBOT_METHODS)
+    if missing:
+        raise ValueError(f"robot {name!r}: {cls.__module__}.{cls.__qualname__} is not a robot agent:"
+                         f" it has no {' and no '.join(missing)} method")
+    return cls(**params)
 
 
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
@@ -68,6 +81,8 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
+        raise ValueError(f"first_seed must be a non-negative integer, got {first_seed!r}")
     seeds = list(range(first_seed, first_seed + episodes))
     name = load_scenario(scenario, **overrides).name
     bar = _progress(episodes, progress, f"eval {name}")
@@ -240,8 +255,11 @@ def _social_cells(so: dict[str, Any] | None) -> list[str]:
 
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    except OSError as exc:
+        raise OSError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(data, f, indent=1, default=_json_default)
@@ -312,6 +330,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="processes that run blocks of episodes (same results for any number)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    if args.first_seed < 0:
+        p.error(f"--first-seed must be >= 0 (test seeds are 0, 1, …), got {args.first_seed}")
+    if args.episodes < 1:
+        p.error(f"--episodes must be a positive integer, got {args.episodes}")
     if args.workers < 1:
         p.error(f"--workers must be a positive integer, got {args.workers}")
     if args.compile and args.workers > 1:
@@ -361,19 +383,19 @@ def main(argv: list[str] | None = None) -> int:
                       for c in crowds]
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
                             progress=not args.no_progress, workers=args.workers) for c in crowds]
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        p.error(str(exc))
-    if len(results) == 1:
-        print(format_summary(results[0]["summary"]))
-        out = results[0] if args.per_episode else {"summary": results[0]["summary"]}
-    else:
-        print(format_table([r["summary"] for r in results]))
-        out = {"summaries": [r["summary"] for r in results]}
-        if args.per_episode:
-            out["episodes"] = {r["summary"]["humans"]: r["episodes"] for r in results}
-    if args.json:
-        write_json_atomic(args.json, out)
-        print(f"wrote {args.json}")
+        if len(results) == 1:
+            print(format_summary(results[0]["summary"]))
+            out = results[0] if args.per_episode else {"summary": results[0]["summary"]}
+        else:
+            print(format_table([r["summary"] for r in results]))
+            out = {"summaries": [r["summary"] for r in results]}
+            if args.per_episode:
+                out["episodes"] = {r["summary"]["humans"]: r["episodes"] for r in results}
+        if args.json:
+            write_json_atomic(args.json, out)
+            print(f"wrote {args.json}")
+    except USER_ERRORS as exc:
+        fail(p, exc)
     return 0
 
 
@@ -390,15 +412,15 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
     try:
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
                             progress=not args.no_progress, scenarios=scenarios)
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        p.error(str(exc))
-    print(format_tables(rows))
-    if args.markdown:
-        Path(args.markdown).write_text(format_tables(rows, markdown=True) + "\n")
-        print(f"wrote {args.markdown}")
-    if args.json:
-        write_json_atomic(args.json, {"rows": rows})
-        print(f"wrote {args.json}")
+        print(format_tables(rows))
+        if args.markdown:
+            Path(args.markdown).write_text(format_tables(rows, markdown=True) + "\n")
+            print(f"wrote {args.markdown}")
+        if args.json:
+            write_json_atomic(args.json, {"rows": rows})
+            print(f"wrote {args.json}")
+    except USER_ERRORS as exc:
+        fail(p, exc)
     return 0
 
 

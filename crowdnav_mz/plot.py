@@ -25,6 +25,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crowdnav_mz.runlog import USER_ERRORS, fail
+
 ROBOT_PANELS = [("validation.csv", "success_rate", "validation success rate"),
                 ("validation.csv", "navigation_time_s", "validation navigation time (s)"),
                 ("validation.csv", "average_return", "validation average return"),
@@ -187,8 +189,11 @@ def write_png(image: np.ndarray, path: str | os.PathLike) -> None:
     from PIL import Image
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    except OSError as exc:
+        raise OSError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
     os.close(fd)
     try:
         Image.fromarray(image).save(tmp, format="PNG")
@@ -212,8 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         kind, runs = load_curves(a.runs, a.x)
         write_png(draw(kind, runs, a.x), a.out)
-    except ValueError as exc:
-        p.error(str(exc))
+    except USER_ERRORS as exc:
+        fail(p, exc)
     print(f"wrote {a.out} ({kind} runs: {', '.join(r['name'] for r in runs)})", file=sys.stderr)
     return 0
 

@@ -24,6 +24,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from crowdnav_mz.runlog import USER_ERRORS, fail
+
+
 def _data_dir() -> Path:
     from crowdnav_mz import agents
 
@@ -49,10 +52,15 @@ def path(name: str) -> Path:
 
 def manifest(name: str) -> dict[str, Any]:
     """The manifest stored in shipped robot ``name``."""
-    import torch
+    from crowdnav_mz.agents.checkpoint import FORMAT, load_data
 
-    d = torch.load(path(name), map_location="cpu", weights_only=False)
-    return dict(d["metrics"]["manifest"])
+    p = path(name)
+    d = load_data(p, FORMAT)
+    try:
+        return dict(d["metrics"]["manifest"])
+    except (KeyError, TypeError):
+        raise ValueError(f"{str(p)!r}: a robot checkpoint without a manifest, not a shipped"
+                         " robot") from None
 
 
 def load(name: str):
@@ -81,9 +89,7 @@ def _wall_clock_at(run_dir: Path, episode: int) -> tuple[float, int]:
 def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
            out_dir: str | Path | None = None) -> Path:
     """Write ``run_dir/checkpoint`` as shipped robot ``name`` (slim, with a manifest)."""
-    import torch
-
-    from crowdnav_mz.agents.checkpoint import FORMAT, save_torch_atomic
+    from crowdnav_mz.agents.checkpoint import FORMAT, load_data, save_torch_atomic
 
     run_dir = Path(run_dir)
     if not name or "/" in name or name.startswith("."):
@@ -91,10 +97,12 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
     src = run_dir / checkpoint
     if not src.is_file():
         raise FileNotFoundError(f"{src} does not exist")
-    d = torch.load(src, map_location="cpu", weights_only=False)
-    if not isinstance(d, dict) or d.get("format") != FORMAT:
-        raise ValueError(f"{src}: not a crowdnav-mz checkpoint")
-    config = json.loads((run_dir / "config.json").read_text())
+    d = load_data(src, FORMAT)
+    config_path = run_dir / "config.json"
+    try:
+        config = json.loads(config_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{str(config_path)!r} is not a run's configuration (not JSON: {exc})") from None
     opts = config["options"]
     episode = int(d["episode"])
     with open(run_dir / "validation.csv", newline="") as f:
@@ -166,8 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--out-dir", default=None, help="directory to write to (default: the package's)")
     a = p.parse_args(argv)
     if a.cmd == "list":
-        for n in available():
-            m = manifest(n)
+        try:
+            manifests = {n: manifest(n) for n in available()}
+        except USER_ERRORS as exc:
+            fail(p, exc)
+        for n, m in manifests.items():
             head = f"E={m['embedding_dim']}" if m["embedding_dim"] is not None else "dueling-128 head"
             print(f"{n}: {m['agent']} {head} curiosity={m['curiosity']} trained on"
                   f" {m['scenario']} ({m['crowd']}), {m['episodes']} episodes,"
@@ -175,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         target = export(a.run_dir, a.name, a.checkpoint, a.out_dir)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        p.error(str(exc))
+    except USER_ERRORS as exc:
+        fail(p, exc)
     print(f"wrote {target} ({target.stat().st_size / 1024:.0f} kB)", file=sys.stderr)
     return 0
 

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from crowdnav_mz.runlog import USER_ERRORS, fail
+
 TRAIL_STEPS = 8
 LOW, HIGH = np.array([0.82, 0.82, 0.82]), np.array([0.85, 0.1, 0.1])
 
@@ -133,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--out must end in .gif or .mp4, got {a.out!r}")
     if a.seed < 0:
         p.error(f"--seed must be >= 0, got {a.seed}")
+    if not a.fps > 0:
+        p.error(f"--fps must be > 0, got {a.fps}")
     try:
         import torch
 
@@ -147,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             write_gif(images, a.out, fps=a.fps)
         else:
             write_mp4(images, a.out, fps=a.fps)
-    except (ValueError, FileNotFoundError) as exc:
-        p.error(str(exc))
+    except USER_ERRORS as exc:
+        fail(p, exc)
     print(f"wrote {a.out}: {len(images)} frames, {ep['event']}", file=sys.stderr)
     return 0
 

@@ -35,10 +35,25 @@ CSV files
 One header row, then one row per :meth:`CSVLogger.log` call, flushed at once, so a crashed run
 leaves every row it logged. To resume a run from a checkpoint, drop the rows logged after it with
 :func:`truncate_csv_after`, then reopen the file with ``CSVLogger(path, append=True)``.
+
+Resuming a run
+--------------
+:func:`prepare_run_dir` makes (or, with ``resume``, reopens) a run's directory and removes the
+temporary files a killed write left in it (:func:`remove_stale_temporaries`).
+:func:`truncate_events_after` does for the event files what :func:`truncate_csv_after` does for
+the CSV files: the steps a killed run logged after its last checkpoint are dropped, so that the
+resumed run, which logs them again in a file of its own, leaves each step in ``tb/`` once.
+:func:`check_resume_options` refuses a resume with other options.
+
+Errors a user causes
+--------------------
+Commands catch :data:`USER_ERRORS` and report them with :func:`fail`: ``prog: error: …`` on one
+line, exit status 2.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import os
@@ -48,10 +63,11 @@ import struct
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, NoReturn
 
-__all__ = ["TensorBoardWriter", "read_events", "CSVLogger", "truncate_csv_after", "crc32c",
-           "prepare_run_dir", "check_resume_options"]
+__all__ = ["TensorBoardWriter", "read_events", "truncate_events_after", "CSVLogger",
+           "truncate_csv_after", "crc32c", "prepare_run_dir", "remove_stale_temporaries",
+           "check_resume_options", "USER_ERRORS", "fail"]
 
 FILE_VERSION = "brain.Event:2"
 CRC32C_POLY_REFLECTED = 0x82F63B78
@@ -352,19 +368,17 @@ class TensorBoardWriter:
         self.close()
 
 
-def read_events(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Decode every record of an event file, in order.
-
-    Each event is ``{"wall_time": float, "step": int, "file_version": str | None,
-    "scalars": {tag: float}}`` (``scalars`` is empty for events without scalar values). Both CRCs
-    of each record are verified; a corrupt or truncated record raises ``ValueError`` naming the
-    byte offset at which the record starts.
-    """
-    blob = Path(path).read_bytes()
-    events, offset = [], 0
+def _records(blob: bytes, path: str | os.PathLike,
+             tail_ok: bool = False) -> Iterator[tuple[int, int, bytes]]:
+    """Yield ``(offset, end, data)`` of each record of an event file's bytes, both CRCs verified
+    (``ValueError`` naming the byte offset otherwise). With ``tail_ok`` an incomplete last record
+    — what a process killed in the middle of a write leaves — ends the file instead."""
+    offset = 0
     while offset < len(blob):
         header = blob[offset : offset + HEADER_BYTES]
         if len(header) < HEADER_BYTES:
+            if tail_ok:
+                return
             raise ValueError(f"{path}: truncated record header at byte offset {offset}")
         length_bytes, length_crc = header[:8], struct.unpack("<I", header[8:])[0]
         if _masked_crc32c(length_bytes) != length_crc:
@@ -376,6 +390,8 @@ def read_events(path: str | os.PathLike) -> list[dict[str, Any]]:
             raise ValueError(f"{path}: implausible record length {length} at byte offset {offset}")
         end = offset + HEADER_BYTES + length + FOOTER_BYTES
         if end > len(blob):
+            if tail_ok:
+                return
             raise ValueError(
                 f"{path}: truncated record at byte offset {offset} "
                 f"(needs {end - offset} bytes, {len(blob) - offset} left)"
@@ -383,12 +399,73 @@ def read_events(path: str | os.PathLike) -> list[dict[str, Any]]:
         data = blob[offset + HEADER_BYTES : end - FOOTER_BYTES]
         if _masked_crc32c(data) != struct.unpack("<I", blob[end - FOOTER_BYTES : end])[0]:
             raise ValueError(f"{path}: corrupt record data (CRC mismatch) at byte offset {offset}")
-        try:
-            events.append(_decode_event(data))
-        except (_DecodeError, UnicodeDecodeError, struct.error) as error:
-            raise ValueError(f"{path}: malformed Event at byte offset {offset}: {error}") from None
+        yield offset, end, data
         offset = end
-    return events
+
+
+def _decode_record(data: bytes, path: str | os.PathLike, offset: int) -> dict[str, Any]:
+    try:
+        return _decode_event(data)
+    except (_DecodeError, UnicodeDecodeError, struct.error) as error:
+        raise ValueError(f"{path}: malformed Event at byte offset {offset}: {error}") from None
+
+
+def read_events(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """Decode every record of an event file, in order.
+
+    Each event is ``{"wall_time": float, "step": int, "file_version": str | None,
+    "scalars": {tag: float}}`` (``scalars`` is empty for events without scalar values). Both CRCs
+    of each record are verified; a corrupt or truncated record raises ``ValueError`` naming the
+    byte offset at which the record starts.
+    """
+    blob = Path(path).read_bytes()
+    return [_decode_record(data, path, offset) for offset, _, data in _records(blob, path)]
+
+
+EVENT_FILE_GLOB = "events.out.tfevents.*"
+
+
+def truncate_events_after(log_dir: str | os.PathLike, last_step: int) -> None:
+    """Drop the events whose step is greater than ``last_step`` from every event file in
+    ``log_dir`` (TensorBoard's *purge step*, done to the files themselves).
+
+    For ``--resume``: a killed run's event file holds the steps it logged after its last
+    checkpoint, which the resumed run logs again into a file of its own; after this each step
+    is in the directory once, for TensorBoard and for :func:`read_events` alike. Events without
+    scalars (the ``file_version`` header) are kept; an incomplete last record (the write the
+    kill interrupted) is dropped. A file is rewritten atomically, and only if it changes; a
+    corrupt record raises ``ValueError`` naming the file and leaves it untouched.
+    """
+    log_dir = Path(log_dir)
+    if not log_dir.is_dir():
+        return
+    for path in sorted(log_dir.glob(EVENT_FILE_GLOB)):
+        if not path.is_file() or path.name.endswith(".tmp"):
+            continue
+        blob = path.read_bytes()
+        kept, dropped, end = [], 0, 0
+        for offset, end, data in _records(blob, path, tail_ok=True):
+            event = _decode_record(data, path, offset)
+            if not event["scalars"] or event["step"] <= last_step:
+                kept.append(blob[offset:end])
+            else:
+                dropped += 1
+        if dropped or end < len(blob):
+            _replace_atomically(path, b"".join(kept))
+
+
+def _replace_atomically(path: Path, content: bytes) -> None:
+    descriptor, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(descriptor, "wb") as file:
+            file.write(content)
+            file.flush()
+            os.fsync(file.fileno())
+        os.chmod(temp_name, stat.S_IMODE(path.stat().st_mode))  # mkstemp creates it 0o600
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
 
 
 # --- CSV -------------------------------------------------------------------------------------
@@ -532,13 +609,42 @@ def truncate_csv_after(path: str | os.PathLike, column: str, last_value: float) 
 
 def prepare_run_dir(out: str | os.PathLike, resume: bool) -> Path:
     """Create a training run's output directory; a non-empty one without ``resume`` is an error
-    (``FileExistsError``), so that a new run never mixes its files with an old one's."""
+    (``FileExistsError``), so that a new run never mixes its files with an old one's, and so is
+    an ``out`` that names a file. With ``resume``, the temporary files (``*.tmp``) that a write
+    killed half-way left in the directory and in its ``tb/`` are removed
+    (:func:`remove_stale_temporaries`)."""
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not resume:
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"output directory {str(out)!r} is a file, not a directory; choose"
+                              " another --out")
+    if out.is_dir() and resume:
+        remove_stale_temporaries(out)
+    if out.is_dir() and any(out.iterdir()) and not resume:
         raise FileExistsError(f"output directory {str(out)!r} is not empty; pass --resume to continue"
                               " the run in it, or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FileExistsError(f"cannot create output directory {str(out)!r}:"
+                              f" {exc.strerror or exc}") from None
     return out
+
+
+def remove_stale_temporaries(run_dir: str | os.PathLike) -> list[Path]:
+    """Remove the ``*.tmp`` files in a run directory and in its ``tb/``: every file of a run is
+    written to a temporary file first and renamed over its target, so one still there is what a
+    write killed half-way left. Returns the files removed. Call it only while no process writes
+    to the run."""
+    run_dir = Path(run_dir)
+    removed = []
+    for folder in (run_dir, run_dir / "tb"):
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.glob("*.tmp")):           # hidden ones (".train.csv.…") too
+            if path.is_file():
+                path.unlink()
+                removed.append(path)
+    return removed
 
 
 def check_resume_options(saved: Mapping[str, Any], current: Mapping[str, Any], out: Path,
@@ -553,3 +659,20 @@ def check_resume_options(saved: Mapping[str, Any], current: Mapping[str, Any], o
     diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     raise ValueError(f"--resume: the run in {str(out)!r} was started with different options"
                      f" ({', '.join(diff) or fallback}); use the same ones")
+
+
+# --- errors a user causes --------------------------------------------------------------------
+
+USER_ERRORS = (ValueError, KeyError, OSError)
+"""What a command reports as one line and a non-zero exit instead of a traceback: a bad option,
+name or value (``ValueError``, ``ScenarioError`` among them, and ``KeyError`` for an unknown
+key), and a file that is missing, not ours or cannot be written (``OSError``: missing paths,
+an ``--out`` that is a file, a full disk). Every other exception is a bug and keeps its
+traceback."""
+
+
+def fail(parser: argparse.ArgumentParser, exc: BaseException) -> NoReturn:
+    """Report ``exc`` (one of :data:`USER_ERRORS`) as argparse does, ``prog: error: …`` on one
+    line, and exit with status 2."""
+    message = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+    parser.error(" ".join(str(message).split()))

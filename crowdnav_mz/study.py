@@ -20,6 +20,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crowdnav_mz.runlog import USER_ERRORS, fail
+
 GEOMETRY_COLORS = {"hyperbolic": (31, 119, 180), "Euclidean": (214, 39, 40)}
 
 
@@ -182,22 +184,24 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--json", default=None, help="write the summaries as JSON here")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
-    if a.episodes < 1:
-        p.error(f"--episodes must be a positive integer, got {a.episodes}")
     try:
+        if a.episodes < 1:
+            raise ValueError(f"--episodes must be a positive integer, got {a.episodes}")
+        if a.first_seed < 0:
+            raise ValueError(f"--first-seed must be >= 0, got {a.first_seed}")
         import torch
 
         torch.set_num_threads(1)
         rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
                                progress=not a.no_progress, compile=a.compile)
-    except (ValueError, FileNotFoundError) as exc:
-        p.error(str(exc))
-    print(format_table(rows))
-    write_png(draw(rows), a.out)
-    print(f"wrote {a.out}", file=sys.stderr)
-    if a.json:
-        write_json_atomic(a.json, {"rows": rows})
-        print(f"wrote {a.json}", file=sys.stderr)
+        print(format_table(rows))
+        write_png(draw(rows), a.out)
+        print(f"wrote {a.out}", file=sys.stderr)
+        if a.json:
+            write_json_atomic(a.json, {"rows": rows})
+            print(f"wrote {a.json}", file=sys.stderr)
+    except USER_ERRORS as exc:
+        fail(p, exc)
     return 0
 
 

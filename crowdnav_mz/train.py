@@ -23,13 +23,21 @@ Output directory ``--out``:
   Both are small (:mod:`crowdnav_mz.agents.checkpoint`) and load with
   ``python -m crowdnav_mz.evaluate --checkpoint PATH``.
 * ``resume.pt`` — everything ``--resume`` needs to continue exactly where the last checkpoint left
-  off (replay buffer, optimisers, target network, random generators, counters).
+  off (replay buffer, optimisers, target network, random generators, counters), format
+  ``"crowdnav-mz/resume"``: tensors and plain Python values only (the replay buffer's arrays as
+  tensors, the generator's state as a dict of ints), so it loads as data
+  (:func:`crowdnav_mz.agents.checkpoint.load_data`); files from before, with numpy arrays and no
+  format, still resume.
 * ``train.csv`` (one row per episode: outcome, return, losses, intrinsic reward, and the seconds
   spent acting — environment and planning — and learning), ``validation.csv`` and TensorBoard event files in ``tb/``
   (``charts/``, ``losses/``, ``val/`` namespaces).
 
 All files are written atomically. The same ``--seed`` (and ``--threads``) gives the same run, and
-a run killed and resumed ends with the same weights as one left alone.
+a run killed and resumed ends with the same weights as one left alone. ``--resume`` first
+removes the temporary files a killed write left, drops the CSV rows and TensorBoard events
+logged after the checkpoint (each step is logged once), and refuses an ``--episodes`` below the
+episodes already trained; at exactly that many it says there is nothing to do. A full disk, an
+``--out`` that is a file or a ``resume.pt`` that is not this trainer's is one line of error.
 
 ``--threads N`` (default 2): with N ≥ 2 the curiosity module's and the state predictor's parts of
 each gradient step run on a second thread beside the Q network's part
@@ -51,6 +59,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from crowdnav_mz.runlog import USER_ERRORS, fail
 
 TRAIN_FIELDS = ["episode", "seed", "event", "steps", "time_s", "return", "epsilon", "success_rate_100",
                 "intrinsic_reward", "td", "td_simulated", "predictor", "curiosity", "buffer",
@@ -139,12 +149,14 @@ def train(o: Options) -> dict[str, Any]:
     """Run (or resume) a training run; returns the final summary."""
     import torch
 
-    from crowdnav_mz.agents.checkpoint import save_checkpoint, save_torch_atomic
+    from crowdnav_mz.agents.checkpoint import (RESUME_FORMAT, RESUME_VERSION, as_arrays,
+                                               as_tensors, load_data, save_checkpoint,
+                                               save_torch_atomic)
     from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
     from crowdnav_mz.evaluate import _progress, run_episodes
     from crowdnav_mz.metrics import summarize, step_discount
     from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
-                                    prepare_run_dir, truncate_csv_after)
+                                    prepare_run_dir, truncate_csv_after, truncate_events_after)
     from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
     from crowdnav_mz.wrappers import RobotEnv
 
@@ -179,7 +191,11 @@ def train(o: Options) -> dict[str, Any]:
     recent: deque[int] = deque(maxlen=100)
     wall_before = 0.0
     if o.resume and resume_path.exists():
-        st = torch.load(resume_path, map_location="cpu", weights_only=False)
+        st = load_data(resume_path, RESUME_FORMAT)
+        if st["episode"] > o.episodes:
+            raise ValueError(f"--episodes {o.episodes} is fewer than the {st['episode']} episodes the"
+                             f" run in {str(out)!r} has already trained; give --episodes"
+                             f" {st['episode']} or more to resume it")
         # runs started before intrinsic centring existed trained without it
         st["run_config"]["options"].setdefault("centre_intrinsic", False)
         st["run_config"]["train"].setdefault("centre_intrinsic", False)
@@ -199,7 +215,7 @@ def train(o: Options) -> dict[str, Any]:
                                  " --no-intrinsic-fade)") from None
             raise
         learner.load_training_state(st["learner"])
-        buffer = ReplayBuffer.from_state_dict(st["buffer"])
+        buffer = ReplayBuffer.from_state_dict(as_arrays(st["buffer"]))
         rng.bit_generator.state = st["rng"]
         torch.set_rng_state(st["torch_rng"])
         start, best_return = st["episode"], st["best_return"]
@@ -207,8 +223,13 @@ def train(o: Options) -> dict[str, Any]:
         wall_before = st["wall_s"]
         truncate_csv_after(out / "train.csv", "episode", start)
         truncate_csv_after(out / "validation.csv", "episode", start)
+        if start == o.episodes:
+            print(f"--resume: the run in {str(out)!r} has already trained its {start} episodes;"
+                  " nothing to do (a larger --episodes trains on)", file=sys.stderr)
     elif o.resume:
         print(f"--resume: no {resume_path} yet; starting a new run", file=sys.stderr)
+    if o.resume:
+        truncate_events_after(out / "tb", start)      # the steps after the checkpoint come again
     commits = []
     if start > 0 and (out / "config.json").exists():
         commits = json.loads((out / "config.json").read_text()).get("commits", [])
@@ -309,8 +330,10 @@ def train(o: Options) -> dict[str, Any]:
             if done_eps % o.checkpoint_every == 0 or is_last or done_eps % o.validate_every == 0:
                 save_checkpoint(out / "last.pt", learner, label=label, scenario=scenario_dict,
                                 episode=done_eps, metrics={"validation": last_val})
-                save_torch_atomic({"run_config": run_config, "episode": done_eps,
-                                   "learner": learner.training_state(), "buffer": buffer.state_dict(),
+                save_torch_atomic({"format": RESUME_FORMAT, "version": RESUME_VERSION,
+                                   "run_config": run_config, "episode": done_eps,
+                                   "learner": learner.training_state(),
+                                   "buffer": as_tensors(buffer.state_dict()),
                                    "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                                    "best_return": best_return, "recent": list(recent),
                                    "wall_s": time.perf_counter() - t0}, resume_path)
@@ -397,8 +420,8 @@ def main(argv: list[str] | None = None) -> int:
                 timeouts=a.timeouts, threads=a.threads, compile=a.compile, progress=not a.no_progress)
     try:
         summary = train(o)
-    except (ValueError, KeyError, FileExistsError) as exc:
-        p.error(str(exc))
+    except USER_ERRORS as exc:
+        fail(p, exc)
     print(json.dumps(summary, indent=1, default=str))
     return 0
 

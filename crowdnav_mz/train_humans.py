@@ -33,10 +33,13 @@ goal rate minus collision rate minus wall-hit rate.
 Output directory ``--out``: ``best.pt`` (best validation score) and
 ``last.pt``, small checkpoints that load with ``--humans learned`` semantics
 (``Learned(checkpoint=PATH)``, or ``--humans learned`` plus ``--humans-checkpoint`` where a command
-has it); ``resume.pt`` (networks, optimiser, counters) for ``--resume``; ``train.csv`` (one row per
+has it); ``resume.pt`` (networks, optimiser, counters; format ``"crowdnav-mz/crowd-resume"``,
+tensors and plain values, read as data only) for ``--resume``; ``train.csv`` (one row per
 update), ``validation.csv`` and TensorBoard files in ``tb/``. All written atomically. Since each
 update reseeds its episodes, a run killed and resumed ends with the same weights as one left alone,
-and the same ``--seed`` gives the same run (one torch thread).
+and the same ``--seed`` gives the same run (one torch thread). ``--resume`` removes a killed
+write's temporary files, drops what was logged after the checkpoint (each update is logged
+once) and refuses an ``--updates`` below the updates already made.
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from crowdnav_mz.runlog import USER_ERRORS, fail
 
 TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate",
                 "wall_hit_rate", "return",
@@ -318,12 +323,13 @@ def train(o: Options) -> dict[str, Any]:
     """Run (or resume) a crowd-training run; returns the final summary."""
     import torch
 
-    from crowdnav_mz.agents.checkpoint import save_torch_atomic
+    from crowdnav_mz.agents.checkpoint import (CROWD_RESUME_FORMAT, RESUME_VERSION, load_data,
+                                               save_torch_atomic)
     from crowdnav_mz.evaluate import _progress
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
     from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
-                                    prepare_run_dir, truncate_csv_after)
+                                    prepare_run_dir, truncate_csv_after, truncate_events_after)
     from crowdnav_mz.scenario import load_scenario
 
     _check(o)
@@ -340,7 +346,11 @@ def train(o: Options) -> dict[str, Any]:
     optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
     start, agent_steps, best_score, wall_before = 0, 0, -math.inf, 0.0
     if o.resume and resume_path.exists():
-        st = torch.load(resume_path, map_location="cpu", weights_only=False)
+        st = load_data(resume_path, CROWD_RESUME_FORMAT)
+        if st["update"] > o.updates:
+            raise ValueError(f"--updates {o.updates} is fewer than the {st['update']} updates the"
+                             f" run in {str(out)!r} has already made; give --updates"
+                             f" {st['update']} or more to resume it")
         check_resume_options(st["run_config"], run_config, out)
         net.load_state_dict(st["net"])
         optimizer.load_state_dict(st["optimizer"])
@@ -348,8 +358,13 @@ def train(o: Options) -> dict[str, Any]:
         wall_before = st["wall_s"]
         truncate_csv_after(out / "train.csv", "update", start)
         truncate_csv_after(out / "validation.csv", "update", start)
+        if start == o.updates:
+            print(f"--resume: the run in {str(out)!r} has already made its {start} updates;"
+                  " nothing to do (a larger --updates trains on)", file=sys.stderr)
     elif o.resume:
         print(f"--resume: no {resume_path} yet; starting a new run", file=sys.stderr)
+    if o.resume:
+        truncate_events_after(out / "tb", start)      # the updates after the checkpoint come again
     (out / "config.json").write_text(json.dumps({"options": run_config,
                                                  "parameters": sum(p.numel() for p in net.parameters())},
                                                 indent=1))
@@ -415,7 +430,8 @@ def train(o: Options) -> dict[str, Any]:
             if done % o.checkpoint_every == 0 or is_last or done % o.validate_every == 0:
                 save_torch_atomic(checkpoint_dict(net, o, label, done, agent_steps,
                                                   {"validation": last_val}), out / "last.pt")
-                save_torch_atomic({"run_config": run_config, "update": done,
+                save_torch_atomic({"format": CROWD_RESUME_FORMAT, "version": RESUME_VERSION,
+                                   "run_config": run_config, "update": done,
                                    "agent_steps": agent_steps, "net": net.state_dict(),
                                    "optimizer": optimizer.state_dict(), "best_score": best_score,
                                    "wall_s": time.perf_counter() - t0}, resume_path)
@@ -502,8 +518,8 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not a.no_progress)
     try:
         summary = train(o)
-    except (ValueError, KeyError, FileExistsError) as exc:
-        p.error(str(exc))
+    except USER_ERRORS as exc:
+        fail(p, exc)
     print(json.dumps(summary, indent=1, default=str))
     return 0
 

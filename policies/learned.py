@@ -40,6 +40,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from crowdnav_mz.agents.checkpoint import CROWD_FORMAT, CROWD_VERSION, load_data
+
 from .base import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, PX, PY, RADIUS,
                    V_PREF, VX, VY, HumanPolicy, split_human_obs)
 
@@ -47,8 +49,9 @@ SELF_FEATURES = 5
 NEIGHBOR_FEATURES = 8
 WALL_RANGE_M = 3.0
 """Wall segments farther than this (surface gap, m) are masked out of a human's features."""
-FORMAT = "crowdnav-mz/learned-humans"
-VERSION = 2
+FORMAT, VERSION = CROWD_FORMAT, CROWD_VERSION
+"""The format and version of learned-crowd checkpoints (named where every kind of file is read:
+:mod:`crowdnav_mz.agents.checkpoint`)."""
 DATA_DIR = Path(__file__).resolve().parent / "data"
 SHIPPED = {"default": "learned_default.pt"}
 """Shipped crowd models by name (files in ``crowdnav_mz/policies/data``)."""
@@ -300,17 +303,13 @@ def resolve_checkpoint(checkpoint: str | os.PathLike) -> Path:
 
 
 def load_checkpoint(checkpoint: str | os.PathLike) -> dict[str, Any]:
-    """Read a learned-crowd checkpoint (a ``torch.save`` dict, format :data:`FORMAT`)."""
-    import torch
-
+    """Read a learned-crowd checkpoint (a ``torch.save`` dict, format :data:`FORMAT`) as data
+    only (:func:`crowdnav_mz.agents.checkpoint.load_data`); ``ValueError`` naming the file for
+    anything else, a robot checkpoint or a crafted file among them."""
     path = resolve_checkpoint(checkpoint)
-    data = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ValueError(f"{str(path)!r} is not a learned-crowd checkpoint (format {FORMAT!r});"
-                         " robot checkpoints load with evaluate --checkpoint")
-    if data.get("version") != VERSION:
-        raise ValueError(f"{str(path)!r}: learned-crowd checkpoint version {data.get('version')!r},"
-                         f" this suite reads version {VERSION}")
+    data = load_data(path, FORMAT)
+    if not isinstance(data.get("actor"), dict):
+        raise ValueError(f"{str(path)!r}: a learned-crowd checkpoint without its actor's weights")
     return data
 
 

@@ -103,6 +103,12 @@ def test_bonus_table_names_a_file_that_is_not_a_resume_state(tmp_path, capsys):
 
     bad = tmp_path / "best.pt"
     torch.save({"format": "a checkpoint"}, bad)
+    with pytest.raises(SystemExit) as exc:
+        main(["bonus", "--resume", str(bad)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "Traceback" not in err
+    assert f"{str(bad)!r} is not a robot training run's resume.pt" in err
+    torch.save({"format": "crowdnav-mz/checkpoint", "version": 1}, bad)      # a robot checkpoint
     with pytest.raises(SystemExit):
         main(["bonus", "--resume", str(bad)])
-    assert "is not a training run's resume.pt" in capsys.readouterr().err
+    assert "is a robot checkpoint, not a robot training run's resume.pt" in capsys.readouterr().err

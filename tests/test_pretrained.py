@@ -44,7 +44,7 @@ def test_export_writes_a_small_robot_with_its_manifest(run_dir, shipped_dir):
     assert "--scenario" in m["command"] and "--episodes 4" in m["command"]
     assert [v["episode"] for v in m["validation_curve"]] == [2, 4]
     assert all(isinstance(v["best"], bool) and 0 <= v["success_rate"] <= 1 for v in m["validation_curve"])
-    assert torch.load(target, weights_only=False)["networks"]["curiosity"] is None
+    assert torch.load(target, weights_only=True)["networks"]["curiosity"] is None
     # The shipped robot plans exactly as the run's checkpoint does.
     robot = pretrained.load("tiny")
     obs = np.random.default_rng(0).normal(size=(20, 9 + 5 * 2)).astype(np.float32)

@@ -403,3 +403,73 @@ def test_run_dir_and_resume_option_checks(tmp_path):
                                     "options", "model/train config")
     with pytest.raises(ValueError, match=r"\(lr\)"):
         runlog.check_resume_options(saved, {"options": {"lr": 2}, "model": {"E": 2}}, out, "options")
+
+
+# --- resume: purging the event files, stale temporaries, --out that is a file -----------------
+
+
+def _scalar_events(path):
+    return [(e["step"], e["scalars"]) for e in read_events(path) if e["scalars"]]
+
+
+def test_truncate_events_after_drops_later_steps_and_a_cut_last_record(tmp_path):
+    with TensorBoardWriter(tmp_path, filename_suffix=".from0") as first:
+        for step in range(1, 6):
+            first.add_scalars({"a": float(step), "b": -float(step)}, step)
+    with TensorBoardWriter(tmp_path, filename_suffix=".from3") as second:
+        second.add_scalar("a", 40.0, 4)
+    blob = first.path.read_bytes()
+    cut_record = runlog._frame_record(runlog._encode_event(1.0, 6, scalars={"a": 6.0}))[:-3]
+    first.path.write_bytes(blob + cut_record)
+    runlog.truncate_events_after(tmp_path, 3)
+    assert _scalar_events(first.path) == [(s, {"a": float(s), "b": -float(s)}) for s in (1, 2, 3)]
+    assert read_events(first.path)[0]["file_version"] == runlog.FILE_VERSION
+    assert _scalar_events(second.path) == []              # only its header is left
+    inodes = [p.stat().st_ino for p in (first.path, second.path)]
+    runlog.truncate_events_after(tmp_path, 3)              # nothing more to drop: no rewrite
+    assert [p.stat().st_ino for p in (first.path, second.path)] == inodes
+    assert not list(tmp_path.glob("*.tmp"))
+    runlog.truncate_events_after(tmp_path / "missing", 0)  # no tb/ yet: nothing to do
+
+
+def test_truncate_events_after_refuses_a_corrupt_file_and_leaves_it(tmp_path):
+    with TensorBoardWriter(tmp_path) as writer:
+        writer.add_scalar("a", 1.0, 1)
+        writer.add_scalar("a", 2.0, 2)
+    corrupt = bytearray(writer.path.read_bytes())
+    corrupt[-1] ^= 0xFF
+    writer.path.write_bytes(bytes(corrupt))
+    with pytest.raises(ValueError, match="corrupt record data"):
+        runlog.truncate_events_after(tmp_path, 1)
+    assert writer.path.read_bytes() == bytes(corrupt)
+
+
+def test_prepare_run_dir_refuses_a_file_and_removes_stale_temporaries_on_resume(tmp_path):
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("mine")
+    with pytest.raises(FileExistsError, match="notes.txt' is a file, not a directory"):
+        runlog.prepare_run_dir(a_file, resume=True)
+    with pytest.raises(FileExistsError, match="cannot create output directory .*notes.txt/run"):
+        runlog.prepare_run_dir(a_file / "run", resume=False)
+    out = runlog.prepare_run_dir(tmp_path / "run", resume=False)
+    (out / "tb").mkdir()
+    keep = [out / "train.csv", out / "notes.tmp.txt", out / "tb" / "events.out.tfevents.1.h.2"]
+    stale = [out / "last.ptq7w_x2ab.tmp", out / ".validation.csv.k3j1.tmp", out / "tb" / "x.tmp"]
+    for p in keep + stale:
+        p.write_text("x")
+    runlog.prepare_run_dir(out, resume=True)
+    assert all(p.exists() for p in keep) and not any(p.exists() for p in stale)
+    (out / "resume.ptabc.tmp").write_text("x")
+    with pytest.raises(FileExistsError, match="not empty"):
+        runlog.prepare_run_dir(out, resume=False)          # a new run touches nothing
+    assert (out / "resume.ptabc.tmp").exists()
+
+
+def test_user_errors_are_one_line(capsys):
+    import argparse
+
+    p = argparse.ArgumentParser(prog="prog")
+    with pytest.raises(SystemExit) as exc:
+        runlog.fail(p, KeyError("unknown key 'x'\n  in table y"))
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == "prog: error: unknown key 'x' in table y"

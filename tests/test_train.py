@@ -8,7 +8,7 @@ import pytest
 import torch
 from conftest import FEW_HUMANS
 
-from crowdnav_mz.agents.checkpoint import load_checkpoint
+from crowdnav_mz.agents.checkpoint import RESUME_FORMAT, load_checkpoint, load_data
 from crowdnav_mz.train import Options, main, train
 
 NO_HUMANS = """
@@ -119,7 +119,7 @@ def test_timeouts_truncate_or_end_the_stored_episode(tmp_path, scenario_file, ti
     rows = _rows(tmp_path / timeouts / "train.csv")
     events = [r["event"] for r in rows]
     assert "timeout" in events                      # an untrained robot times out within 10 s
-    buf = torch.load(tmp_path / timeouts / "resume.pt", weights_only=False)["buffer"]
+    buf = load_data(tmp_path / timeouts / "resume.pt", RESUME_FORMAT)["buffer"]
     assert buf["size"] == sum(int(r["steps"]) for r in rows)
     ends = np.cumsum([int(r["steps"]) for r in rows]) - 1
     done = buf["done"]
@@ -221,7 +221,7 @@ def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, 
     sc = scenario_file(FEW_HUMANS, "two_circle")
     train(_tiny(tmp_path, sc, "old", episodes=2, centre_intrinsic=False))
     path = tmp_path / "old" / "resume.pt"
-    st = torch.load(path, weights_only=False)
+    st = load_data(path, RESUME_FORMAT)
     del st["run_config"]["options"]["centre_intrinsic"], st["run_config"]["train"]["centre_intrinsic"]
     del st["run_config"]["options"]["intrinsic_cap"], st["run_config"]["train"]["intrinsic_cap"]
     del st["learner"]["intrinsic_mean_ema"], st["run_config"]["options"]["timeouts"]
