@@ -25,10 +25,14 @@ isotropic Gaussian over a velocity in the goal frame in units of ``v_pref`` (one
 standard deviation), the critic a value. ``act`` takes the mean, turns it into the world frame,
 shortens it to length 1 if longer and multiplies by ``v_pref``: a velocity in m/s.
 
-Inference runs in numpy, the features in one numba loop (the same arithmetic as the torch
-module, tested to agree): about 60 / 120 / 250 µs per crowd step at 5 / 10 / 20 humans on this
-machine (``python benchmarks/env_throughput.py --crowds learned``), most of it the 64×64
-neighbour layer over every pair.
+Inference (:func:`actor_mean`) and the features are numba loops that sum in a fixed order, with
+a ``tanh`` of their own, so that the crowd moves the same on every x86-64 CPU (numpy's matrix
+products and ``tanh`` have CPU-specific kernels, which moved the humans by up to 2 mm within ten
+episodes); they agree with the torch module to float32 rounding (tested). About 40 / 90 / 290 µs
+per crowd step at 5 / 10 / 20 humans on this machine (``python benchmarks/env_throughput.py
+--crowds learned``; the numpy version it replaced: 55 / 80 / 205 µs in the same session), most
+of it the 64×64 neighbour layer over every pair. :func:`_np_deepset` is the plain numpy version,
+kept as the reference the tests compare with.
 """
 
 from __future__ import annotations
@@ -287,6 +291,127 @@ def _np_deepset(w: dict[str, np.ndarray], prefix: str, own, nb, mask) -> np.ndar
     return lin(np.tanh(lin(z, "head1")), "head2")
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _tanh32(x):
+    """``tanh`` of a float32, computed in float64 with ``+ − × ÷`` and comparisons only (no libm
+    call, which numba could not vectorise and whose code path may depend on the CPU).
+
+    With ``a = min(|x|, 10)``, ``tanh a = (1 − t) / (1 + t)``, ``t = exp(−2a) = exp(−a/4)^8``;
+    ``exp(−a/4)``, with ``−a/4`` in ``[−2.5, 0]``, is its Taylor series to degree 18 in Horner
+    form, written out so that numba vectorises it (remainder below 1e-16 relative); squaring
+    three times multiplies that error by 8. At ``a = 10`` the result rounds to 1 in float32, as ``tanh`` does for every larger ``a``; below
+    ``a = 1e-5`` the series ``a − a³/3`` is exact in float32 and avoids ``1 − t``'s
+    cancellation. Checked against float64 ``tanh`` rounded to float32 on 2.2 million points of
+    ``[−12, 12]`` and down to 1e-30: equal on every one.
+    """
+    a = np.abs(np.float64(x))
+    a = 10.0 if a > 10.0 else a
+    r = a * -0.25
+    p = 1.0 / 6402373705728000.0
+    p = p * r + 1.0 / 355687428096000.0
+    p = p * r + 1.0 / 20922789888000.0
+    p = p * r + 1.0 / 1307674368000.0
+    p = p * r + 1.0 / 87178291200.0
+    p = p * r + 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 1.0 / 2.0
+    p = p * r + 1.0
+    p = p * r + 1.0
+    p = p * p
+    p = p * p
+    p = p * p
+    y = (1.0 - p) / (1.0 + p)
+    y = a - a * a * a * (1.0 / 3.0) if a < 1e-5 else y
+    return np.float32(-y if x < 0 else y)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _dense(x, wt, b, out, squash):
+    """``out[:] = x @ wt + b`` (``tanh`` of it with ``squash``) for one row ``x``; ``wt`` is the
+    layer's weight transposed, ``(inputs, outputs)``. Each output's sum runs over the inputs in
+    index order in float32 (the loop is vectorised across outputs, which reorders no sum), so
+    the result does not depend on the CPU's vector width: no BLAS, whose blocking does."""
+    for o in range(wt.shape[1]):
+        out[o] = b[o]
+    for i in range(wt.shape[0]):
+        xi = x[i]
+        for o in range(wt.shape[1]):
+            out[o] += xi * wt[i, o]
+    if squash:
+        for o in range(wt.shape[1]):
+            out[o] = _tanh32(out[o])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _actor_kernel(own, nb, mask, wt_nb1, b_nb1, wt_nb2, b_nb2, wt_own, b_own, wt_h1, b_h1,
+                  wt_h2, b_h2, out):
+    """:func:`_np_deepset` of the actor, one human at a time, in float32 with a fixed order of
+    operations (numba without fastmath neither reorders nor fuses them)."""
+    m, k_max = nb.shape[0], nb.shape[1]
+    hidden = wt_nb1.shape[1]
+    h1 = np.empty(hidden, np.float32)
+    h = np.empty(hidden, np.float32)
+    z = np.empty(3 * hidden, np.float32)
+    g = np.empty(hidden, np.float32)
+    total = np.empty(hidden, np.float32)
+    mx = np.empty(hidden, np.float32)
+    for i in range(m):
+        total[:] = 0.0
+        mx[:] = -2.0
+        count = np.float32(0.0)
+        for k in range(k_max):
+            mk = mask[i, k]
+            count += mk
+            if mk == 0:                    # masked: adds 0 to the sum, never the max
+                continue
+            _dense(nb[i, k], wt_nb1, b_nb1, h1, True)
+            _dense(h1, wt_nb2, b_nb2, h, True)
+            for j in range(hidden):
+                total[j] += h[j] * mk
+                if h[j] > mx[j]:
+                    mx[j] = h[j]
+        _dense(own[i], wt_own, b_own, z[:hidden], True)
+        scale = max(count, np.float32(1.0))
+        for j in range(hidden):
+            z[hidden + j] = total[j] / scale
+            z[2 * hidden + j] = mx[j] if count > 0 else np.float32(0.0)
+        _dense(z, wt_h1, b_h1, g, True)
+        _dense(g, wt_h2, b_h2, out[i], False)
+
+
+def actor_arrays(w: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """The actor's layers as :func:`actor_mean` takes them: (weight transposed, bias) per layer,
+    contiguous float32."""
+    return tuple(np.ascontiguousarray(w[f"{n}.weight"].T if p == "weight" else w[f"{n}.bias"],
+                                      dtype=np.float32)
+                 for n in _ACTOR_LAYERS for p in ("weight", "bias"))
+
+
+def actor_mean(layers: tuple[np.ndarray, ...], own: np.ndarray, nb: np.ndarray,
+               mask: np.ndarray) -> np.ndarray:
+    """The actor's mean action ``(m, 2)`` (goal frame, ``v_pref`` units) from
+    :func:`fast_features`' arrays and :func:`actor_arrays`: :func:`_np_deepset` to float32
+    rounding, computed by numba loops whose sums run in a fixed order, so that a learned crowd
+    moves the same on every x86-64 CPU. (numpy's matrix products go through OpenBLAS, whose
+    kernels, and so whose rounding, depend on the CPU it finds, and numpy's float32 ``tanh``
+    has CPU-specific SIMD versions: AVX-512, AVX2 and older code paths gave trajectories up to
+    2 mm apart within ten test episodes.) A masked neighbour is skipped: it contributes
+    nothing in :func:`_np_deepset` either."""
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    out = np.empty((own.shape[0], layers[-1].shape[0]), np.float32)
+    _actor_kernel(f32(own), f32(nb), f32(mask), *layers, out)
+    return out
+
+
 def resolve_checkpoint(checkpoint: str | os.PathLike) -> Path:
     """A shipped model's name or a file path → the file."""
     if isinstance(checkpoint, str) and checkpoint in SHIPPED:
@@ -341,6 +466,7 @@ class Learned(HumanPolicy):
         self.info = {k: data[k] for k in ("scenario", "update", "agent_steps", "metrics", "config",
                                           "manifest") if k in data}
         self._w = _actor_weights(data["actor"], str(checkpoint))
+        self._layers = actor_arrays(self._w)
 
     @classmethod
     def from_weights(cls, actor_state: dict[str, Any]) -> "Learned":
@@ -350,6 +476,7 @@ class Learned(HumanPolicy):
         self.checkpoint = "<in memory>"
         self.info = {}
         self._w = _actor_weights(actor_state, "<in memory>")
+        self._layers = actor_arrays(self._w)
         return self
 
     def bind(self, spec) -> None:
@@ -359,7 +486,7 @@ class Learned(HumanPolicy):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         own, nb, mask, frame = fast_features(obs, getattr(self, "_walls", None))
-        mean = _np_deepset(self._w, "", own, nb, mask)
+        mean = actor_mean(self._layers, own, nb, mask)
         return velocity_from_action(mean, frame, own[:, 4].astype(np.float64))
 
     def params(self) -> dict[str, Any]:

@@ -225,6 +225,32 @@ def test_numpy_inference_equals_the_torch_actor():
     assert value.shape == (env.n_humans,)
 
 
+@pytest.mark.parametrize("neighbours", [0, 1, 12])
+def test_the_acting_forward_pass_equals_the_numpy_and_torch_ones(neighbours):
+    """:func:`actor_mean` (numba, fixed summation order: the crowd's actions) is the deep set of
+    the torch actor and of :func:`_np_deepset` to float32 rounding, masked neighbours and humans
+    with no neighbour included; its ``tanh`` is float64's rounded to float32."""
+    from crowdnav_mz.policies.learned import _tanh32, actor_arrays, actor_mean
+
+    rng = np.random.default_rng(neighbours)
+    net = _random_net()
+    own = rng.normal(size=(9, 5)).astype(np.float32)
+    nb = rng.normal(size=(9, neighbours, 8)).astype(np.float32)
+    mask = (rng.random((9, neighbours)) > 0.3).astype(np.float32)
+    if neighbours:
+        mask[0] = 0.0                                   # one human sees nobody
+    with torch.no_grad():
+        want = net.actor(torch.from_numpy(own), torch.from_numpy(nb), torch.from_numpy(mask)).numpy()
+    pol = Learned.from_weights(net.actor.state_dict())
+    got = actor_mean(actor_arrays(pol._w), own, nb, mask)
+    assert got.dtype == np.float32 and got.shape == (9, 2)
+    assert np.abs(got - want).max() < 2e-5
+    assert np.abs(got - _np_deepset(pol._w, "", own, nb, mask)).max() < 1e-5
+    x = np.concatenate([np.linspace(-12, 12, 20001), np.geomspace(1e-30, 12, 2001)]).astype(np.float32)
+    x = np.concatenate([x, -x])
+    assert np.array_equal([_tanh32(v) for v in x], np.tanh(x.astype(np.float64)).astype(np.float32))
+
+
 @pytest.mark.parametrize("name", ["generalization", "doorway"])
 def test_the_numba_features_equal_the_numpy_ones(name):
     from crowdnav_mz.policies.learned import fast_features
