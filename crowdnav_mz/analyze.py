@@ -27,7 +27,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 Z95 = 1.959963984540054
 
@@ -252,7 +252,7 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.analyze", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.analyze", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("radius", help="hyperbolic radius against attention to others")
     r.add_argument("--checkpoint", required=True, help="a trained robot (best.pt / last.pt)")

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from crowdnav_mz import metrics
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 from crowdnav_mz.scenario import load_scenario
 from crowdnav_mz.wrappers import RobotEnv
 
@@ -295,7 +295,7 @@ def _progress(total: int, enabled: bool, desc: str):
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default="orca", help="robot agent: orca, or package.module:Class")
     p.add_argument("--checkpoint", default=None,
                    help="evaluate a trained robot from this checkpoint (best.pt / last.pt of a"

@@ -15,7 +15,6 @@ kinds cannot share a figure. Missing or empty logs raise ``ValueError`` naming t
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
@@ -25,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 ROBOT_PANELS = [("validation.csv", "success_rate", "validation success rate"),
                 ("validation.csv", "navigation_time_s", "validation navigation time (s)"),
@@ -208,7 +207,7 @@ def write_png(image: np.ndarray, path: str | os.PathLike) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.plot", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.plot", description=__doc__.split("\n")[0])
     p.add_argument("runs", nargs="+", help="training run directories (--out of train or train_humans)")
     p.add_argument("--out", default="curves.png", help="PNG file to write (default curves.png)")
     p.add_argument("--x", default="step", choices=["step", "wall"],

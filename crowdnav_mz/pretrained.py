@@ -17,14 +17,13 @@ Export a training run's best checkpoint as a shipped robot (run from a checkout)
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 
 def _data_dir() -> Path:
@@ -163,7 +162,7 @@ def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.pretrained",
+    p = CommandParser(prog="python -m crowdnav_mz.pretrained",
                                 description="List the shipped robots, or export a run as one.")
     sub = p.add_subparsers(dest="cmd", required=True)
     sub.add_parser("list", help="the shipped robots and their manifests")

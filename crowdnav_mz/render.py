@@ -15,7 +15,6 @@ piped to it; H.264, yuv420p) and says so if there is none.
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import subprocess
@@ -25,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 TRAIL_STEPS = 8
 LOW, HIGH = np.array([0.82, 0.82, 0.82]), np.array([0.85, 0.1, 0.1])
@@ -122,7 +121,7 @@ def write_mp4(images: list[np.ndarray], path: str | os.PathLike, fps: float = 4)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.render", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.render", description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", required=True, help="a trained robot (best.pt / last.pt)")
     p.add_argument("--scenario", default="complex")
     p.add_argument("--humans", default=None, help="crowd model (default: the scenario's)")

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
 import os
 import socket
@@ -587,21 +588,11 @@ def truncate_csv_after(path: str | os.PathLike, column: str, last_value: float) 
             raise ValueError(f"{path}: line {line} has no number in {column!r}: {cell!r}") from None
         if not value > last_value:
             kept.append(row)
-    descriptor, temp_name = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
-    )
-    try:
-        with os.fdopen(descriptor, "w", newline="", encoding="utf-8") as file:
-            writer = csv.writer(file, **_CSV_FORMAT)
-            writer.writerow(header)
-            writer.writerows(kept)
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(temp_name, stat.S_IMODE(path.stat().st_mode))  # mkstemp creates it 0o600
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+    text = io.StringIO(newline="")
+    writer = csv.writer(text, **_CSV_FORMAT)
+    writer.writerow(header)
+    writer.writerows(kept)
+    _replace_atomically(path, text.getvalue().encode("utf-8"))
 
 
 # --- run directories -------------------------------------------------------------------------
@@ -671,8 +662,16 @@ an ``--out`` that is a file, a full disk). Every other exception is a bug and ke
 traceback."""
 
 
+class CommandParser(argparse.ArgumentParser):
+    """The commands' argument parser: an error is one line, ``prog: error: …``, and exit status
+    2 — argparse's words without its usage block (``--help`` prints that)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
+
+
 def fail(parser: argparse.ArgumentParser, exc: BaseException) -> NoReturn:
-    """Report ``exc`` (one of :data:`USER_ERRORS`) as argparse does, ``prog: error: …`` on one
-    line, and exit with status 2."""
+    """Report ``exc`` (one of :data:`USER_ERRORS`) as ``prog: error: …`` on one line and exit
+    with status 2."""
     message = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
-    parser.error(" ".join(str(message).split()))
+    parser.exit(2, f"{parser.prog}: error: {' '.join(str(message).split())}\n")

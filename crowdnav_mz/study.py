@@ -12,7 +12,6 @@ success rate is drawn on its bar. ``--json PATH`` writes the summaries.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 GEOMETRY_COLORS = {"hyperbolic": (31, 119, 180), "Euclidean": (214, 39, 40)}
 
@@ -170,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     from crowdnav_mz.evaluate import write_json_atomic
     from crowdnav_mz.plot import write_png
 
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.study", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.study", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("embedding", help="success and navigation time by embedding size and geometry")
     e.add_argument("robots", nargs="+", help="run directories, checkpoint files or shipped robot names")

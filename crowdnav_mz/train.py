@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 TRAIN_FIELDS = ["episode", "seed", "event", "steps", "time_s", "return", "epsilon", "success_rate_100",
                 "intrinsic_reward", "td", "td_simulated", "predictor", "curiosity", "buffer",
@@ -352,7 +352,7 @@ def train(o: Options) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     d = Options()
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.train", description=__doc__.split("\n")[0])
+    p = CommandParser(prog="python -m crowdnav_mz.train", description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default=d.scenario, help="scenario name or .toml path (default complex)")
     p.add_argument("--agent", default=d.agent, choices=["hyp2nav", "sgd3qn"],
                    help="hyp2nav: HyperPlanner head; sgd3qn: Euclidean head")

@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from crowdnav_mz.runlog import USER_ERRORS, fail
+from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate",
                 "wall_hit_rate", "return",
@@ -473,7 +473,7 @@ def _override(text: str) -> tuple[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     d = Options()
-    p = argparse.ArgumentParser(prog="python -m crowdnav_mz.train_humans",
+    p = CommandParser(prog="python -m crowdnav_mz.train_humans",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default=d.scenario,
                    help="scenario name or .toml path, or several comma-separated (one policy for"

@@ -92,7 +92,7 @@ def _one_line_error(capsys, *needles):
     err = capsys.readouterr().err
     assert "Traceback" not in err
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines and "error:" in lines[-1], err
+    assert len(lines) == 1 and "error:" in lines[0], err     # one line: no traceback, no usage
     message = lines[-1]
     for n in needles:
         assert str(n) in message, (n, message)
