@@ -224,8 +224,8 @@ def test_learning_on_an_empty_floor_brings_the_greedy_robot_to_its_goal(tmp_path
     7.5 s), which untrained networks almost never do.
 
     Measured with this recipe over training seeds 0–19 (one thread; two give the same run): the
-    greedy robot came within 0.33 m on every seed, within 10 s; 16 of the 20 ended inside the
-    0.3 m success disk. The other four parked 0.30–0.33 m from the goal until the time limit,
+    greedy robot came within 0.33 m on every seed, within 0.5 m after 7.5–8.25 s; 16 of the 20
+    ended inside the 0.3 m success disk. The other four parked 0.30–0.33 m from the goal until the time limit,
     which is why the test asks for the approach, not for success: there the 81 actions' planned
     values lie within about 0.015 of one another, while arriving now rather than one step later
     is worth only 0.25·(1 − γ̄) ≈ 0.007 (γ̄ = 0.9^0.25), so after 1,200 gradient steps the
