@@ -296,7 +296,8 @@ def _progress(total: int, enabled: bool, desc: str):
 
 def main(argv: list[str] | None = None) -> int:
     p = CommandParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
-    p.add_argument("--robot", default="orca", help="robot agent: orca, or package.module:Class")
+    p.add_argument("--robot", default=None,
+                   help="robot agent: orca (the default), or package.module:Class")
     p.add_argument("--checkpoint", default=None,
                    help="evaluate a trained robot from this checkpoint (best.pt / last.pt of a"
                         " training run) instead of --robot")
@@ -340,9 +341,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
-    if sum(x is not None and x is not False for x in (args.checkpoint, args.pretrained,
+    if sum(x is not None and x is not False for x in (args.robot, args.checkpoint, args.pretrained,
                                                       args.paper_tables or None)) > 1:
-        p.error("give one of --checkpoint, --pretrained and --paper-tables")
+        p.error("give one of --robot, --checkpoint, --pretrained and --paper-tables")
     if args.compile and not (args.checkpoint or args.pretrained or args.paper_tables):
         p.error("--compile applies to a trained robot (--checkpoint PATH or --pretrained NAME)")
     if args.markdown and not args.paper_tables:
@@ -370,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.compile:
                 robot.learner.compile()
         else:
-            robot = make_robot(args.robot)
+            robot = make_robot(args.robot or "orca")
         crowds = [None] if args.humans is None else [c.strip() for c in args.humans.split(",")]
         if any(not c for c in crowds if c is not None):
             raise ValueError(f"--humans {args.humans!r} has an empty crowd name")

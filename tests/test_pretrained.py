@@ -85,7 +85,7 @@ def test_evaluate_loads_a_shipped_robot_by_name(run_dir, shipped_dir, capsys):
     assert "shipped: tiny" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         evaluate_main(["--pretrained", "tiny", "--checkpoint", "x.pt", "--no-progress"])
-    assert "one of --checkpoint, --pretrained and --paper-tables" in capsys.readouterr().err
+    assert "one of --robot, --checkpoint, --pretrained and --paper-tables" in capsys.readouterr().err
 
 
 def test_paper_tables_put_our_rows_beside_the_papers(run_dir, shipped_dir, tmp_path, capsys):

@@ -311,6 +311,13 @@ def test_evaluate_negative_first_seed(capsys):
                       "--first-seed must be >= 0", "-1")
 
 
+def test_evaluate_refuses_two_robots_instead_of_ignoring_one(capsys):
+    from crowdnav_mz.evaluate import main
+
+    _exits_with_error(main, ["--pretrained", "hyp2nav-e2-simple", "--robot", "orca", "--episodes",
+                             "1", "--no-progress"], capsys, "give one of --robot, --checkpoint")
+
+
 def test_evaluate_humans_that_are_not_a_crowd_model(capsys):
     from crowdnav_mz.evaluate import main
 
