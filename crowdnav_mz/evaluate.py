@@ -161,6 +161,28 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int) -> metrics.EpisodeRecord:
                                  rewards=rewards, min_distances_m=dmins, social=social)
 
 
+def episode_trajectory(robot: Any, scenario: Any = "complex", humans: Any = None, seed: int = 0,
+                       split: str = "test", **overrides: Any) -> dict[str, Any]:
+    """One episode as :func:`run_episodes` plays it, step by step: ``positions``
+    ``(steps + 1, 1 + n, 2)`` of every agent (robot first) from the reset on, the robot's
+    ``actions`` (one per step, as the robot returned them) and the ``event`` that ended it."""
+    env = _episode_env(robot, scenario, humans, split, overrides)
+    try:
+        obs, _ = env.reset(seed=seed)
+        robot.reset(seed)
+        world = env.env.world
+        positions, actions = [world.position.copy()], []
+        while True:
+            action = robot.act(obs)
+            actions.append(action)
+            obs, _, terminated, truncated, info = env.step(action)
+            positions.append(world.position.copy())
+            if terminated or truncated:
+                return {"positions": np.array(positions), "actions": actions, "event": info["event"]}
+    finally:
+        env.close()
+
+
 def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
                seeds: list[int]) -> list[metrics.EpisodeRecord]:
     """Worker side of :func:`run_episodes`: one block of seeds, one torch thread."""

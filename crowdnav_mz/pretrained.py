@@ -163,7 +163,7 @@ def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = CommandParser(prog="python -m crowdnav_mz.pretrained",
-                                description="List the shipped robots, or export a run as one.")
+                      description="List the shipped robots, or export a run as one.")
     sub = p.add_subparsers(dest="cmd", required=True)
     sub.add_parser("list", help="the shipped robots and their manifests")
     ex = sub.add_parser("export", help="write a run's checkpoint as a shipped robot")

@@ -474,7 +474,7 @@ def _override(text: str) -> tuple[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     d = Options()
     p = CommandParser(prog="python -m crowdnav_mz.train_humans",
-                                description=__doc__.split("\n")[0])
+                      description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default=d.scenario,
                    help="scenario name or .toml path, or several comma-separated (one policy for"
                         " all, each update collects a rollout in each; default complex)")

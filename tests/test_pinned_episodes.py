@@ -13,7 +13,8 @@ episodes were recorded on (numba compiled for a generic and for a Haswell CPU, n
 AVX-512 and AVX2 loops, OpenBLAS with its Prescott to Haswell kernels, glibc without its FMA and
 AVX2 variants, torch's ATen at its default and AVX2 levels with oneDNN and MKL held to SSE4),
 these episodes passed, and 30 test episodes of each of the five kinds moved by at most 1.3e-15 m
-(corridor; 4.4e-16 m on open floors), with the same events and actions. The learned crowd, whose
+(corridor; 4.4e-16 m on open floors), with the same events and actions
+(``python benchmarks/cross_cpu.py`` measures it). The learned crowd, whose
 forward pass is numba code summing in a fixed order
 (:func:`crowdnav_mz.policies.learned.actor_mean`), and the shipped robot did not move at all.
 1e-9 m is a million times that, and far below anything that changes what happens in an episode.
@@ -45,28 +46,17 @@ def _key(case) -> str:
 
 
 def play(robot_name: str, crowd: str, scenario: str, seed: int) -> dict:
-    """One test episode as :func:`crowdnav_mz.evaluate.run_episodes` plays it: positions
-    ``(steps + 1, 1 + n, 2)``, the robot's actions and the event."""
+    """One test episode (:func:`crowdnav_mz.evaluate.episode_trajectory`) as JSON data."""
     import torch
 
     from crowdnav_mz import pretrained
-    from crowdnav_mz.evaluate import _episode_env, make_robot
+    from crowdnav_mz.evaluate import episode_trajectory, make_robot
 
     torch.set_num_threads(1)
     robot = make_robot("orca") if robot_name == "orca" else pretrained.load(robot_name)
-    env = _episode_env(robot, scenario, crowd, "test", {})
-    obs, _ = env.reset(seed=seed)
-    robot.reset(seed)
-    positions, actions = [env.env.world.position.tolist()], []
-    while True:
-        action = robot.act(obs)
-        actions.append(np.asarray(action).tolist())
-        obs, _, terminated, truncated, info = env.step(action)
-        positions.append(env.env.world.position.tolist())
-        if terminated or truncated:
-            break
-    env.close()
-    return {"positions": positions, "actions": actions, "event": info["event"]}
+    ep = episode_trajectory(robot, scenario, crowd, seed)
+    return {"positions": ep["positions"].tolist(),
+            "actions": [np.asarray(a).tolist() for a in ep["actions"]], "event": ep["event"]}
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -218,23 +219,47 @@ def _greedy_distances(learner, scenario) -> tuple[list[float], str]:
             return dist, info["event"]
 
 
+EMPTY_FLOOR_RECIPE = dict(episodes=60, validate_every=60, val_episodes=2, checkpoint_every=60,
+                          batches_per_episode=20, batch_size=64, buffer_size=2000,
+                          curiosity="none", target_update_episodes=10, timeouts="terminal",
+                          progress=False, compile=False)
+"""The empty-floor learning test's training run (``benchmarks/learning_seeds.py`` runs it over
+many seeds)."""
+
+
+def empty_floor_run(scenario_path, out, seed: int, threads: int = 1):
+    """Train :data:`EMPTY_FLOOR_RECIPE` on ``scenario_path`` into ``out``; returns the greedy
+    robot's closest distance to the goal in a validation episode, the time (s) at which it
+    first came within 0.5 m (None if never) and how the episode ended."""
+    from crowdnav_mz.scenario import load_scenario
+
+    train(Options(scenario=str(scenario_path), out=str(out), seed=seed, threads=threads,
+                  **EMPTY_FLOOR_RECIPE))
+    scenario = load_scenario(scenario_path)
+    dist, event = _greedy_distances(load_checkpoint(Path(out) / "last.pt").learner, scenario)
+    within = [k for k, d in enumerate(dist) if d <= 0.5]
+    return min(dist), (within[0] + 1) * scenario.time_step_s if within else None, event
+
+
 def test_learning_on_an_empty_floor_brings_the_greedy_robot_to_its_goal(tmp_path, scenario_file):
     """With no humans the robot must learn to drive 8 m to its goal: after 60 ε-greedy episodes
     (ε ≈ 0.5) its greedy planner comes within 0.5 m of the goal in 10 s (a straight drive takes
     7.5 s), which untrained networks almost never do.
 
-    Measured with this recipe over training seeds 0–19 (one thread; two give the same run): the
-    greedy robot came within 0.33 m on every seed, within 0.5 m after 7.5–8.25 s; 16 of the 20
-    ended inside the 0.3 m success disk. The other four parked 0.30–0.33 m from the goal until the time limit,
-    which is why the test asks for the approach, not for success: there the 81 actions' planned
-    values lie within about 0.015 of one another, while arriving now rather than one step later
-    is worth only 0.25·(1 − γ̄) ≈ 0.007 (γ̄ = 0.9^0.25), so after 1,200 gradient steps the
-    planner's ``max Q`` of the next state, a maximum over noisy estimates, can make one more
-    step look as good as arriving. Training's ε-greedy episodes arrive from there because almost
-    any random action lands inside the disk. Greedy selection is the same in training and in
-    validation (one planner, ``D3QNRobot.act``). With ``timeouts='truncate'`` the parked robot's
-    time-outs bootstrap on those inflated values and 5 of seeds 0–9 park (one of them 0.50 m
-    away); ``'terminal'`` stores them at their reward, as the reference's trainer does.
+    Measured with this recipe over training seeds 0–19 (one thread; two give the same run;
+    ``python benchmarks/learning_seeds.py --seeds 0-19``): the greedy robot came within 0.33 m
+    on every seed, within 0.5 m after 7.5–8.25 s; 16 of the 20 ended inside the 0.3 m success
+    disk. The other four parked 0.30–0.33 m from the goal until the time limit, which is why the
+    test asks for the approach, not for success: there the 81 actions' planned values lie within
+    about 0.015 of one another, while arriving now rather than one step later is worth only
+    0.25·(1 − γ̄) ≈ 0.007 (γ̄ = 0.9^0.25), so after 1,200 gradient steps the planner's ``max Q``
+    of the next state, a maximum over noisy estimates, can make one more step look as good as
+    arriving. Training's ε-greedy episodes arrive from there because almost any random action
+    lands inside the disk. Greedy selection is the same in training and in validation (one
+    planner, ``D3QNRobot.act``). With ``timeouts='truncate'`` the parked robot's time-outs
+    bootstrap on those inflated values and 4 of seeds 0–9 park, one of them 0.499 m away, at the
+    test's bound (``--timeouts truncate``); ``'terminal'`` stores them at their reward, as the
+    reference's trainer does, and its worst seed stays 0.33 m away.
     Untrained networks of seeds 0–9 came within 0.5 m of the goal once (seed 8's drives straight
     from the start)."""
     from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
@@ -250,13 +275,8 @@ def test_learning_on_an_empty_floor_brings_the_greedy_robot_to_its_goal(tmp_path
                               TrainConfig(), time_step_s=0.25)
         untrained.append(min(_greedy_distances(learner, scenario)[0]))
     assert sum(d <= 0.5 for d in untrained) <= 3, untrained
-    o = _tiny(tmp_path, sc, "learn", episodes=60, validate_every=60, val_episodes=2,
-              checkpoint_every=60, batches_per_episode=20, batch_size=64, curiosity="none",
-              target_update_episodes=10, timeouts="terminal", threads=2)
-    train(o)
-    dist, event = _greedy_distances(load_checkpoint(tmp_path / "learn" / "last.pt").learner, scenario)
-    within = [k for k, d in enumerate(dist) if d <= 0.5]
-    assert within and (within[0] + 1) * scenario.time_step_s <= 10.0, (min(dist), event)
+    closest, arrival_s, event = empty_floor_run(sc, tmp_path / "learn", seed=0, threads=2)
+    assert arrival_s is not None and arrival_s <= 10.0, (closest, event)
 
 
 def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, scenario_file):
