@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
+
+from crowdnav_mz.files import FileWriteError, write_atomically
 
 if TYPE_CHECKING:
     from crowdnav_mz.agents.d3qn import D3QNLearner
@@ -91,8 +92,9 @@ def _numpy_globals() -> list[Any]:
             type(np.dtype(np.float64)), type(np.dtype(np.bool_))]
 
 
-class CheckpointWriteError(OSError):
-    """A file could not be written (the disk is full, the directory is read-only, …)."""
+CheckpointWriteError = FileWriteError
+"""A file could not be written (the disk is full, the directory is read-only, …): an ``OSError``
+naming the file (:class:`crowdnav_mz.files.FileWriteError`)."""
 
 
 @dataclass
@@ -108,39 +110,13 @@ class Checkpoint:
 
 
 def save_torch_atomic(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` to a temporary file in the same directory (``<name>XXXXXXXX.tmp``), then
-    rename over ``path``. If the write fails — a full disk, a read-only directory — the temporary
-    file is removed, ``path`` is left as it was and :class:`CheckpointWriteError` (an ``OSError``)
-    names ``path``."""
+    """``torch.save`` through :func:`crowdnav_mz.files.write_atomically`: a temporary file in the
+    same directory, renamed over ``path``. If the write fails — a full disk, a read-only
+    directory — ``path`` is left as it was and :class:`CheckpointWriteError` (an ``OSError``)
+    names it."""
     import torch
 
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    except OSError as exc:
-        raise CheckpointWriteError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it private; a checkpoint is not
-        os.replace(tmp, path)
-    except (OSError, RuntimeError) as exc:     # torch.save reports failed writes as RuntimeError
-        _unlink(tmp)
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else _first_line(exc)
-        raise CheckpointWriteError(f"cannot write {str(path)!r} (is the disk full?): {reason}") from exc
-    except BaseException:
-        _unlink(tmp)
-        raise
-
-
-def _unlink(path: str) -> None:
-    try:
-        os.unlink(path)
-    except FileNotFoundError:
-        pass
+    write_atomically(path, lambda file: torch.save(obj, file))
 
 
 def _first_line(exc: BaseException) -> str:

@@ -30,7 +30,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from crowdnav_mz import metrics
+from crowdnav_mz.files import write_atomically
 from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 from crowdnav_mz.scenario import load_scenario
 from crowdnav_mz.wrappers import RobotEnv
@@ -276,23 +276,9 @@ def _social_cells(so: dict[str, Any] | None) -> list[str]:
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    except OSError as exc:
-        raise OSError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, default=_json_default)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; results are not private
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """``data`` as indented JSON, written atomically (:func:`crowdnav_mz.files.write_atomically`)."""
+    text = json.dumps(data, indent=1, default=_json_default)
+    write_atomically(path, lambda file: file.write(text.encode("utf-8")))
 
 
 def _json_default(x: Any) -> Any:
@@ -437,7 +423,8 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
                             progress=not args.no_progress, scenarios=scenarios)
         print(format_tables(rows))
         if args.markdown:
-            Path(args.markdown).write_text(format_tables(rows, markdown=True) + "\n")
+            text = format_tables(rows, markdown=True) + "\n"
+            write_atomically(args.markdown, lambda file: file.write(text.encode("utf-8")))
             print(f"wrote {args.markdown}")
         if args.json:
             write_json_atomic(args.json, {"rows": rows})

@@ -182,28 +182,12 @@ def draw(kind: str, runs: list[dict[str, Any]], x: str = "step") -> np.ndarray:
 
 
 def write_png(image: np.ndarray, path: str | os.PathLike) -> None:
-    """Write atomically (temporary file in the same directory, then rename)."""
-    import tempfile
-
+    """Write atomically (:func:`crowdnav_mz.files.write_atomically`)."""
     from PIL import Image
 
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    except OSError as exc:
-        raise OSError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
-    os.close(fd)
-    try:
-        Image.fromarray(image).save(tmp, format="PNG")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp makes it 0600; a figure is not private
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from crowdnav_mz.files import write_atomically
+
+    write_atomically(path, lambda file: Image.fromarray(image).save(file, format="PNG"))
 
 
 def main(argv: list[str] | None = None) -> int:

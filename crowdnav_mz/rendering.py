@@ -21,11 +21,12 @@ from __future__ import annotations
 import functools
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from crowdnav_mz.files import write_atomically
 
 __all__ = [
     "DEFAULT_EXTENT_M",
@@ -663,32 +664,13 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: f
 
     from PIL import Image
 
-    path = os.fspath(path)
-    parent = os.path.dirname(os.path.abspath(path))
-    os.makedirs(parent, exist_ok=True)
     images = [Image.fromarray(a) for a in arrs]
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix="." + os.path.basename(path) + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            images[0].save(
-                fh,
-                format="GIF",
-                save_all=True,
-                append_images=images[1:],
-                duration=duration_ms,
-                loop=0,
-            )
-        # mkstemp makes the file 0600; give it the usual permissions
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+
+    def save(file) -> None:
+        images[0].save(file, format="GIF", save_all=True, append_images=images[1:],
+                       duration=duration_ms, loop=0)
+
+    write_atomically(path, save)
 
 
 # --------------------------------------------------------------------------------------------

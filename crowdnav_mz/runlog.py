@@ -59,12 +59,12 @@ import io
 import math
 import os
 import socket
-import stat
 import struct
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping, NoReturn
+
+from crowdnav_mz.files import write_atomically
 
 __all__ = ["TensorBoardWriter", "read_events", "truncate_events_after", "CSVLogger",
            "truncate_csv_after", "crc32c", "prepare_run_dir", "remove_stale_temporaries",
@@ -456,17 +456,7 @@ def truncate_events_after(log_dir: str | os.PathLike, last_step: int) -> None:
 
 
 def _replace_atomically(path: Path, content: bytes) -> None:
-    descriptor, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "wb") as file:
-            file.write(content)
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(temp_name, stat.S_IMODE(path.stat().st_mode))  # mkstemp creates it 0o600
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+    write_atomically(path, lambda file: file.write(content))
 
 
 # --- CSV -------------------------------------------------------------------------------------

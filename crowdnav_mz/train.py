@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from crowdnav_mz.files import write_atomically
 from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 TRAIN_FIELDS = ["episode", "seed", "event", "steps", "time_s", "return", "epsilon", "success_rate_100",
@@ -236,9 +237,9 @@ def train(o: Options) -> dict[str, Any]:
     commit = _git_commit()
     if not commits or commits[-1]["commit"] != commit:
         commits.append({"commit": commit, "from_episode": start})
-    (out / "config.json").write_text(json.dumps({**run_config, "label": _label(o, mc),
-                                                 "parameters": learner.parameter_counts(),
-                                                 "commits": commits}, indent=1))
+    config = json.dumps({**run_config, "label": _label(o, mc),
+                         "parameters": learner.parameter_counts(), "commits": commits}, indent=1)
+    write_atomically(out / "config.json", lambda file: file.write(config.encode("utf-8")))
     scenario_dict = _scenario_to_dict(scenario)
     label = _label(o, mc)
     gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from crowdnav_mz.files import write_atomically
 from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
 TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate",
@@ -365,9 +366,9 @@ def train(o: Options) -> dict[str, Any]:
         print(f"--resume: no {resume_path} yet; starting a new run", file=sys.stderr)
     if o.resume:
         truncate_events_after(out / "tb", start)      # the updates after the checkpoint come again
-    (out / "config.json").write_text(json.dumps({"options": run_config,
-                                                 "parameters": sum(p.numel() for p in net.parameters())},
-                                                indent=1))
+    config = json.dumps({"options": run_config,
+                         "parameters": sum(p.numel() for p in net.parameters())}, indent=1)
+    write_atomically(out / "config.json", lambda file: file.write(config.encode("utf-8")))
     vecs = [make_vec_env(sc, o.num_envs, o.num_cpus, split="train") for sc in scenarios]
     walls = [sc.wall_segments().astype(np.float32) for sc in scenarios]
     train_log = CSVLogger(out / "train.csv", TRAIN_FIELDS, append=start > 0)

@@ -407,8 +407,9 @@ def test_train_on_a_full_disk_is_one_line(finished, tmp_path, capsys, monkeypatc
     real_save = torch.save
 
     def full_disk(obj, f, *args, **kwargs):
-        if str(f).endswith(".tmp") and Path(f).name.startswith("resume.pt"):
-            Path(f).write_bytes(b"partial")
+        name = Path(getattr(f, "name", f)).name
+        if name.endswith(".tmp") and name.startswith(".resume.pt."):
+            f.write(b"partial")
             raise RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter"
                                " failed writing file data/3: file write failed\nbasic_ios::clear:"
                                " iostream error")
