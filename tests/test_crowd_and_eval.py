@@ -83,12 +83,18 @@ def test_orca_crowd_reaches_goals_in_the_env():
 
 @pytest.mark.parametrize("scenario", crowdnav_mz.available_scenarios())
 def test_orca_robot_runs_through_every_scenario(scenario):
+    """Every shipped scenario is solvable by the scripted ORCA robot: on open floors it reaches
+    the goal in at least 4 of 10 test episodes, among walls (corridor, doorway: measured 2 and 3
+    of 10, 6 and 13 of 30) in at least one; a time-out lasts exactly the time limit, and nothing
+    ends later."""
     robot = ORCARobot()
     records = crowdnav_mz.evaluate.run_episodes(robot, scenario, episodes=10, progress=False)
     events = [r.event for r in records]
+    sc = crowdnav_mz.load_scenario(scenario)
     assert set(events) <= {"success", "collision", "timeout"}
-    if not crowdnav_mz.load_scenario(scenario).obstacles:
-        assert events.count("success") >= 4, events
+    assert events.count("success") >= (1 if sc.obstacles else 4), events
+    assert all(r.time_s == pytest.approx(sc.time_limit_s) for r in records if r.event == "timeout")
+    assert all(r.time_s <= sc.time_limit_s + 1e-9 for r in records)
 
 
 @pytest.mark.parametrize("scenario", ["corridor", "doorway"])
