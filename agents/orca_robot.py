@@ -108,17 +108,17 @@ class ORCARobot:
         # with safety on the humans only, joint_state_rows has already added it to their radii.
         own_safety = o.safety_space_m if self.safety_on == "both" else 0.0
         if self._obstacles is None:
-            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
-                              o.time_horizon_s, o.radius_margin_m, own_safety, o._max_speed_arg)
+            v = orca_from_obs(rows, o.time_step_s, o.neighbor_dist_m, o.kernel_max_neighbors,
+                              o.time_horizon_s, o.radius_margin_m, own_safety, o.kernel_max_speed)
             return v[0] if single else v
         if not single:
             raise ValueError("with obstacles the ORCA robot acts on one observation at a time"
                              " (it reads its pose from the environment it is bound to)")
         ob = self._obstacles
         point, unit = self._frame_obstacles()
-        v = orca_from_obs_obstacles(rows, o.time_step_s, o.neighbor_dist_m, o._max_neighbors_arg,
+        v = orca_from_obs_obstacles(rows, o.time_step_s, o.neighbor_dist_m, o.kernel_max_neighbors,
                                     o.time_horizon_s, o.radius_margin_m, own_safety,
-                                    o._max_speed_arg, o.time_horizon_obst_s, point, unit, ob.next,
+                                    o.kernel_max_speed, o.time_horizon_obst_s, point, unit, ob.next,
                                     ob.prev, ob.convex, ob.node_obstacle, ob.node_left,
                                     ob.node_right, ob.root)
         return v[0]

@@ -227,6 +227,20 @@ class CrowdNavParallelEnv(ParallelEnv):
                          walls=tuple(map(tuple, self.scenario.wall_segments().tolist())),
                          obstacles=tuple(o.vertices for o in self.scenario.obstacles))
 
+    @property
+    def human_speed_bounds(self) -> np.ndarray:
+        """Each human's action-box bound (m/s) ``(n,)``, fixed when the env is built: the
+        largest preferred speed it may draw."""
+        return self._human_space_v.copy()
+
+    def draw_seed(self) -> int:
+        """A seed drawn from the episode's own generator, for something the episode drives (a
+        crowd model's ``reset``): the episode's seed then fixes it too. Call it after
+        :meth:`reset`."""
+        if self._rng is None:
+            raise RuntimeError("draw_seed() draws from the episode's generator; call reset() first")
+        return int(self._rng.integers(2**63))
+
     def _check_agent(self, agent: str) -> str:
         if agent not in self._agent_set:
             raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents[0]},"
@@ -473,7 +487,7 @@ class CrowdNavParallelEnv(ParallelEnv):
             robot_goal=self.robot_goal,
             human_goals=np.vstack([self.robot_goal[None], self.human_goals]),
             trails=np.array(self._trail) if len(self._trail) > 1 else None,
-            obstacles=w.obstacles, extent_m=_extent(self.scenario),
+            obstacles=w.obstacles, extent_m=view_extent(self.scenario),
             text=(f"{self.scenario.name}  t = {self.step_count * self.dt:.2f} s",
                   "" if self._last_event == "running" else self._last_event),
         )
@@ -520,7 +534,9 @@ def _action_index(action: Any) -> int | None:
     return None
 
 
-def _extent(s: Scenario) -> tuple[float, float, float, float]:
+def view_extent(s: Scenario) -> tuple[float, float, float, float]:
+    """The square of the world a frame of ``s`` shows, ``(xmin, xmax, ymin, ymax)`` in metres:
+    at least ±6 m, wide enough for every spawn region."""
     half = 6.0
     for g in s.humans:
         half = max(half, g.square_width_m / 2 + 1.0, g.circle_radius_m + g.noise_m + 1.5)

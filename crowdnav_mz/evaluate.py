@@ -85,7 +85,7 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         raise ValueError(f"first_seed must be a non-negative integer, got {first_seed!r}")
     seeds = list(range(first_seed, first_seed + episodes))
     name = load_scenario(scenario, **overrides).name
-    bar = _progress(episodes, progress, f"eval {name}")
+    bar = progress_bar(episodes, progress, f"eval {name}")
     counts = {e: 0 for e in metrics.EVENTS}
     records: list[metrics.EpisodeRecord] = []
 
@@ -294,7 +294,8 @@ def _name(x: Any) -> str:
     return getattr(x, "name", type(x).__name__)
 
 
-def _progress(total: int, enabled: bool, desc: str):
+def progress_bar(total: int, enabled: bool, desc: str):
+    """A tqdm bar on stderr counting ``total`` items, or ``None`` when not ``enabled``."""
     if not enabled:
         return None
     from tqdm import tqdm

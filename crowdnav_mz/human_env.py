@@ -96,7 +96,7 @@ class HumanCrowdEnv(ParallelEnv):
         self.possible_agents = list(self.env.human_agents)
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self.v_max = float(max(self.env._human_space_v))
+        self.v_max = float(max(self.env.human_speed_bounds))
         self._action_space = spaces.Box(-self.v_max, self.v_max, (2,), np.float32)
         self._observation_space = self.env.observation_space(self.possible_agents[0])
         self._active = np.zeros(n, dtype=bool)

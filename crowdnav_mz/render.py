@@ -74,7 +74,7 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
 
 def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
     """One frame per recorded step."""
-    from crowdnav_mz.env import _extent
+    from crowdnav_mz.env import view_extent
     from crowdnav_mz.rendering import draw_frame
 
     steps = ep["steps"]
@@ -90,7 +90,7 @@ def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
             human_goals=np.vstack([ep["robot_goal"][None], s["human_goals"]]),
             trails=trail if len(trail) > 1 else None,
             colors=np.vstack([[0.0, 0.0, 0.0], attention_colors(s["attention"])]),
-            obstacles=ep["obstacles"], extent_m=_extent(ep["scenario"]),
+            obstacles=ep["obstacles"], extent_m=view_extent(ep["scenario"]),
             text=(f"{ep['scenario'].name}  {label}  t = {s['time_s']:.2f} s",
                   f"self-attention {s['attention'][0]:.2f}" + (f"   {ep['event']}" if last else "")),
             inset={"values": radius, "current": k,

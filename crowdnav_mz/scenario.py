@@ -365,7 +365,7 @@ def load_scenario(name_or_path: str | Path | Scenario, **overrides: Any) -> Scen
         scenario = name_or_path
         if not overrides:
             return scenario
-        data, source = _scenario_to_dict(scenario), scenario.source
+        data, source = scenario_to_dict(scenario), scenario.source
     else:
         text, source = _read_scenario_text(name_or_path)
         try:
@@ -410,7 +410,8 @@ def _read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
     return resource.read_text(), name
 
 
-def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    """``s`` as plain data (what checkpoints store; ``load_scenario`` reads it back)."""
     from dataclasses import asdict
 
     data = asdict(s)

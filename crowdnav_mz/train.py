@@ -154,11 +154,11 @@ def train(o: Options) -> dict[str, Any]:
                                                as_tensors, load_data, save_checkpoint,
                                                save_torch_atomic)
     from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
-    from crowdnav_mz.evaluate import _progress, run_episodes
+    from crowdnav_mz.evaluate import progress_bar, run_episodes
     from crowdnav_mz.metrics import summarize, step_discount
     from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
                                     prepare_run_dir, truncate_csv_after, truncate_events_after)
-    from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
+    from crowdnav_mz.scenario import scenario_to_dict, load_scenario
     from crowdnav_mz.wrappers import RobotEnv
 
     _check_options(o)
@@ -240,7 +240,7 @@ def train(o: Options) -> dict[str, Any]:
     config = json.dumps({**run_config, "label": _label(o, mc),
                          "parameters": learner.parameter_counts(), "commits": commits}, indent=1)
     write_atomically(out / "config.json", lambda file: file.write(config.encode("utf-8")))
-    scenario_dict = _scenario_to_dict(scenario)
+    scenario_dict = scenario_to_dict(scenario)
     label = _label(o, mc)
     gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)
     terminal_timeouts = o.timeouts == "terminal"
@@ -248,7 +248,7 @@ def train(o: Options) -> dict[str, Any]:
     train_log = CSVLogger(out / "train.csv", TRAIN_FIELDS, append=start > 0)
     val_log = CSVLogger(out / "validation.csv", VAL_FIELDS, append=start > 0)
     tb = TensorBoardWriter(out / "tb", filename_suffix=f".from{start}")
-    bar = _progress(o.episodes, o.progress, f"train {label} on {scenario.name}")
+    bar = progress_bar(o.episodes, o.progress, f"train {label} on {scenario.name}")
     if bar is not None:
         bar.update(start)
     t0 = time.perf_counter() - wall_before

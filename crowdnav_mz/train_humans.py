@@ -326,7 +326,7 @@ def train(o: Options) -> dict[str, Any]:
 
     from crowdnav_mz.agents.checkpoint import (CROWD_RESUME_FORMAT, RESUME_VERSION, load_data,
                                                save_torch_atomic)
-    from crowdnav_mz.evaluate import _progress
+    from crowdnav_mz.evaluate import progress_bar
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
     from crowdnav_mz.runlog import (CSVLogger, TensorBoardWriter, check_resume_options,
@@ -374,7 +374,7 @@ def train(o: Options) -> dict[str, Any]:
     train_log = CSVLogger(out / "train.csv", TRAIN_FIELDS, append=start > 0)
     val_log = CSVLogger(out / "validation.csv", VAL_FIELDS, append=start > 0)
     tb = TensorBoardWriter(out / "tb", filename_suffix=f".from{start}")
-    bar = _progress(o.updates, o.progress, f"train crowd on {label}")
+    bar = progress_bar(o.updates, o.progress, f"train crowd on {label}")
     if bar is not None:
         bar.update(start)
     t0 = time.perf_counter() - wall_before

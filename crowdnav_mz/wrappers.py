@@ -42,7 +42,7 @@ class RobotEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         obs, infos = self.env.reset(seed=seed, options=options)
-        self.crowd.reset(seed=int(self.env._rng.integers(2**63)))
+        self.crowd.reset(seed=self.env.draw_seed())
         return obs[ROBOT], infos[ROBOT]
 
     def human_actions(self) -> np.ndarray:

@@ -575,7 +575,8 @@ class ORCA(HumanPolicy):
         if max_nb < 0:
             raise ValueError(f"ORCA max_neighbors must be >= 0, got {max_nb}")
         self.max_neighbors = int(max_nb)
-        self._max_neighbors_arg = min(self.max_neighbors, 2**62)  # int64 for the kernel
+        self.kernel_max_neighbors = min(self.max_neighbors, 2**62)
+        """``max_neighbors`` as the kernels take it (an int64)."""
         self.time_horizon_s = _real("time_horizon_s", time_horizon_s, positive=True)
         self.time_horizon_obst_s = _real("time_horizon_obst_s", time_horizon_obst_s, positive=True)
         self.radius_margin_m = _real("radius_margin_m", radius_margin_m)
@@ -587,7 +588,8 @@ class ORCA(HumanPolicy):
             None if time_step_s is None else _real("time_step_s", time_step_s, positive=True)
         )
         self._obs_dim: int | None = None
-        self._max_speed_arg = -1.0 if self.max_speed_mps is None else self.max_speed_mps
+        self.kernel_max_speed = -1.0 if self.max_speed_mps is None else self.max_speed_mps
+        """``max_speed_mps`` as the kernels take it (-1: each agent's own preferred speed)."""
         self.obstacles = [tuple(map(tuple, o)) for o in (obstacles or [])]
         self._set_obstacles(self.obstacles)
 
@@ -626,12 +628,12 @@ class ORCA(HumanPolicy):
             raise ValueError(f"ORCA.act expects human observations of shape {want}, got {shape}")
         ob = self._obstacles
         if ob is None:
-            return orca_from_obs(obs, dt, self.neighbor_dist_m, self._max_neighbors_arg,
+            return orca_from_obs(obs, dt, self.neighbor_dist_m, self.kernel_max_neighbors,
                                  self.time_horizon_s, self.radius_margin_m, self.safety_space_m,
-                                 self._max_speed_arg)
+                                 self.kernel_max_speed)
         return orca_from_obs_obstacles(
-            obs, dt, self.neighbor_dist_m, self._max_neighbors_arg, self.time_horizon_s,
-            self.radius_margin_m, self.safety_space_m, self._max_speed_arg, self.time_horizon_obst_s,
+            obs, dt, self.neighbor_dist_m, self.kernel_max_neighbors, self.time_horizon_s,
+            self.radius_margin_m, self.safety_space_m, self.kernel_max_speed, self.time_horizon_obst_s,
             ob.point, ob.unit_dir, ob.next, ob.prev, ob.convex, ob.node_obstacle, ob.node_left,
             ob.node_right, ob.root)
 

@@ -50,11 +50,11 @@ def test_radius_command_on_an_untrained_robot(tmp_path, capsys):
     from crowdnav_mz.agents.checkpoint import save_checkpoint
     from crowdnav_mz.agents.d3qn import D3QNLearner
     from crowdnav_mz.agents.networks import ModelConfig
-    from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
+    from crowdnav_mz.scenario import scenario_to_dict, load_scenario
 
     learner = D3QNLearner(ModelConfig(), time_step_s=0.25)
     ckpt = tmp_path / "robot.pt"
-    save_checkpoint(ckpt, learner, label="hyp2nav", scenario=_scenario_to_dict(load_scenario("simple")),
+    save_checkpoint(ckpt, learner, label="hyp2nav", scenario=scenario_to_dict(load_scenario("simple")),
                     episode=0)
     out, js = tmp_path / "radius.png", tmp_path / "radius.json"
     assert main(["radius", "--checkpoint", str(ckpt), "--scenario", "simple", "--episodes", "2",

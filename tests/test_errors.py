@@ -163,3 +163,16 @@ def test_policy_registry_errors():
         policies.make(object())
     with pytest.raises(ValueError, match="time_step_s must be > 0"):
         policies.make("linear", time_step_s=-1.0)
+
+
+def test_draw_seed_needs_an_episode_and_follows_its_seed():
+    e = crowdnav_mz.parallel_env("simple")
+    with pytest.raises(RuntimeError, match="call reset"):
+        e.draw_seed()
+    e.reset(seed=3)
+    first = e.draw_seed()
+    e.reset(seed=3)
+    assert e.draw_seed() == first                      # the episode's seed fixes it
+    e.reset(seed=4)
+    assert e.draw_seed() != first
+    assert e.human_speed_bounds.tolist() == [1.0] * e.n_humans

@@ -13,11 +13,11 @@ def _checkpoint(tmp_path):
     from crowdnav_mz.agents.checkpoint import save_checkpoint
     from crowdnav_mz.agents.d3qn import D3QNLearner
     from crowdnav_mz.agents.networks import ModelConfig
-    from crowdnav_mz.scenario import _scenario_to_dict, load_scenario
+    from crowdnav_mz.scenario import scenario_to_dict, load_scenario
 
     path = tmp_path / "robot.pt"
     save_checkpoint(path, D3QNLearner(ModelConfig(), time_step_s=0.25), label="hyp2nav",
-                    scenario=_scenario_to_dict(load_scenario("simple")), episode=0)
+                    scenario=scenario_to_dict(load_scenario("simple")), episode=0)
     return path
 
 
