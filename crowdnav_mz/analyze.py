@@ -10,8 +10,9 @@ attention it pays to others: ``1 −`` the weight of its own node in the robot's
 graph-attention layer. The paper reports a correlation of about −0.55 between the two (more
 attention to the crowd, closer to the origin: less certain).
 
-Printed (and written with ``--json``): Pearson's r with a 95 % Fisher-z interval, Spearman's ρ
-(Pearson on average ranks) with a Fisher-z interval using the Bonett–Wright standard error
+Printed (and written with ``--json``): Pearson's r with a 95 % Fisher-z interval (both as
+``scipy.stats.pearsonr`` computes them), Spearman's ρ (``scipy.stats.spearmanr``: Pearson on
+average ranks) with a Fisher-z interval using the Bonett–Wright standard error
 ``√((1 + ρ²/2)/(n − 3))``, and for both a 95 % bootstrap interval that resamples whole episodes
 (steps of one episode are not independent, so the Fisher intervals are optimistic). ``--out``
 writes a scatter plot (PNG) with the states of smallest, median and largest radius marked and
@@ -29,49 +30,54 @@ import numpy as np
 
 from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
-Z95 = 1.959963984540054
-
-
 def rankdata(x: np.ndarray) -> np.ndarray:
-    """Ranks ``1 … n`` with ties given their average rank."""
-    x = np.asarray(x, dtype=np.float64)
-    order = np.argsort(x, kind="mergesort")
-    ranks = np.empty(len(x))
-    sx = x[order]
-    i = 0
-    while i < len(x):
-        j = i
-        while j + 1 < len(x) and sx[j + 1] == sx[i]:
-            j += 1
-        ranks[order[i:j + 1]] = (i + j) / 2 + 1
-        i = j + 1
-    return ranks
+    """Ranks ``1 … n`` with ties given their average rank (``scipy.stats.rankdata``)."""
+    from scipy.stats import rankdata as ranks
+
+    return ranks(np.asarray(x, dtype=np.float64), method="average")
 
 
-def pearson(x: np.ndarray, y: np.ndarray) -> float:
+def _check_pair(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     if len(x) != len(y) or len(x) < 3:
         raise ValueError(f"need two samples of the same length >= 3, got {len(x)} and {len(y)}")
-    dx, dy = x - x.mean(), y - y.mean()
-    den = math.sqrt(float((dx * dx).sum() * (dy * dy).sum()))
-    if den == 0.0:
-        return math.nan
-    return float((dx * dy).sum() / den)
+    return x, y
+
+
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's r (``scipy.stats.pearsonr``); NaN when a sample is constant."""
+    return _correlation("pearsonr", *_check_pair(x, y))
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    return pearson(rankdata(x), rankdata(y))
+    """Spearman's ρ, Pearson's r of the average ranks (``scipy.stats.spearmanr``)."""
+    return _correlation("spearmanr", *_check_pair(x, y))
+
+
+def _correlation(name: str, x: np.ndarray, y: np.ndarray) -> float:
+    import warnings
+
+    from scipy import stats
+
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return math.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.ConstantInputWarning)
+        return float(getattr(stats, name)(x, y).statistic)
 
 
 def fisher_interval(r: float, n: int, se: float | None = None) -> tuple[float, float]:
     """95 % interval of a correlation through Fisher's z (standard error ``1/√(n − 3)`` unless
-    given)."""
+    given; with it, the interval ``scipy.stats.pearsonr`` gives for Pearson's r)."""
     if n <= 3 or not math.isfinite(r):
         return (math.nan, math.nan)
+    from scipy.stats import norm
+
     r = min(max(r, -0.9999999), 0.9999999)
     z = math.atanh(r)
     se = 1.0 / math.sqrt(n - 3) if se is None else se
-    return (math.tanh(z - Z95 * se), math.tanh(z + Z95 * se))
+    q = float(norm.ppf(0.975))
+    return (math.tanh(z - q * se), math.tanh(z + q * se))
 
 
 def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,

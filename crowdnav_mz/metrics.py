@@ -133,15 +133,15 @@ def average_return(rewards: Sequence[float], event: str, gamma: float) -> float:
     return float(discounted_returns(r, gamma).mean())
 
 
-def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion ``k / n``."""
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / n`` (``scipy.stats.binomtest``);
+    NaNs when ``n`` is 0."""
     if n <= 0:
         return (math.nan, math.nan)
-    p = k / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def step_discount(time_step_s: float, v_pref: float = 1.0, gamma: float = GAMMA_PER_SECOND) -> float:
