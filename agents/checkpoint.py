@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
-from crowdnav_mz.files import FileWriteError, write_atomically
+from crowdnav_mz.files import FileWriteError, first_line, write_atomically
 
 if TYPE_CHECKING:
     from crowdnav_mz.agents.d3qn import D3QNLearner
@@ -117,12 +117,6 @@ def save_torch_atomic(obj: Any, path: str | os.PathLike) -> None:
     import torch
 
     write_atomically(path, lambda file: torch.save(obj, file))
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    line = text[0] if text else type(exc).__name__
-    return line if len(line) <= 160 else line[:157] + "..."
 
 
 def checkpoint_dict(learner: D3QNLearner, *, label: str, scenario: dict[str, Any], episode: int,
@@ -222,7 +216,7 @@ def _why_unreadable(exc: Exception) -> str:
     if "zip archive" in text or "central directory" in text:
         return "it is truncated or corrupt (its zip archive is incomplete)"
     detail = re.search(r"WeightsUnpickler error: \s*(.+)", text)
-    reason = detail.group(1).strip() if detail else _first_line(exc)
+    reason = detail.group(1).strip() if detail else first_line(exc)
     return f"it is not a torch file, or it is corrupt ({reason})"
 
 
@@ -246,4 +240,4 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> Check
         return Checkpoint(learner_from_dict(d), d["label"], d["scenario"], d["episode"], d["metrics"])
     except (KeyError, TypeError, RuntimeError) as exc:
         raise ValueError(f"{str(path)!r}: a robot checkpoint with missing or mismatched parts"
-                         f" ({type(exc).__name__}: {_first_line(exc)})") from None
+                         f" ({type(exc).__name__}: {first_line(exc)})") from None

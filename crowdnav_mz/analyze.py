@@ -30,6 +30,7 @@ import numpy as np
 
 from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
 
+
 def rankdata(x: np.ndarray) -> np.ndarray:
     """Ranks ``1 … n`` with ties given their average rank (``scipy.stats.rankdata``)."""
     from scipy.stats import rankdata as ranks

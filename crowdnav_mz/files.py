@@ -54,7 +54,7 @@ def write_atomically(path: str | os.PathLike, write: Callable[[BinaryIO], None],
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:
         _remove(tmp)
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else _first_line(exc)
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else first_line(exc)
         raise FileWriteError(f"cannot write {str(path)!r}{what} (is the disk full?): {reason}") from exc
     except BaseException:
         _remove(tmp)
@@ -80,7 +80,8 @@ def _remove(tmp: Path) -> None:
         pass
 
 
-def _first_line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
+    """An exception's message as one line of at most 160 characters (its first line)."""
     text = str(exc).strip().splitlines()
     line = text[0] if text else type(exc).__name__
     return line if len(line) <= 160 else line[:157] + "..."
