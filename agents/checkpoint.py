@@ -1,5 +1,5 @@
-"""Checkpoints: small, self-describing files that rebuild a trained robot — and the one place
-where the suite reads any file that ``torch.save`` wrote.
+"""Robot checkpoints: small, self-describing files that rebuild a trained robot, and
+:func:`load_robot`, the one way every command loads a trained robot.
 
 A checkpoint (``torch.save`` of a plain dict, written atomically: temporary file, then
 ``os.replace``) holds ``format`` (``"crowdnav-mz/checkpoint"``), ``version``, ``label``,
@@ -10,87 +10,30 @@ A checkpoint (``torch.save`` of a plain dict, written atomically: temporary file
 The training-state file of ``--resume`` is a separate, larger file (replay buffer, optimisers,
 random generators): see :mod:`crowdnav_mz.train`.
 
-Files are data
---------------
-Every file of the suite — robot checkpoints, learned-crowd checkpoints
-(:mod:`crowdnav_mz.policies.learned`) and the ``resume.pt`` of both trainers — is read by
-:func:`load_data`: ``torch.load(weights_only=True)``, which builds tensors, numbers, strings and
-containers and nothing else, so a file can never run code while it is read. The only other
-types it builds are numpy arrays and their dtypes, which resume files written before they
-stored tensors hold. Each file names its kind in ``format``
-(:data:`KINDS`); a file of another kind, or no file of ours at all (a crafted pickle, a
-truncated or empty file, random bytes), is refused with a ``ValueError`` that names the path,
-what it is not, and what it is where that can be told.
+Every file is read as data only, through :func:`crowdnav_mz.datafiles.load_data` (the formats,
+:func:`~crowdnav_mz.datafiles.load_data` and :func:`~crowdnav_mz.datafiles.save_torch_atomic`
+are importable from here too).
 """
 
 from __future__ import annotations
 
 import os
-import re
-import warnings
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
-from crowdnav_mz.files import FileWriteError, first_line, write_atomically
+from crowdnav_mz.agents import shipped
+from crowdnav_mz.datafiles import (CROWD_FORMAT, CROWD_RESUME_FORMAT, CROWD_VERSION, FORMAT, KINDS,
+                                   RESUME_FORMAT, RESUME_VERSION, VERSION, kind_of, load_data,
+                                   save_torch_atomic)
+from crowdnav_mz.files import FileWriteError, first_line
 
 if TYPE_CHECKING:
-    from crowdnav_mz.agents.d3qn import D3QNLearner
+    from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot
 
-FORMAT = "crowdnav-mz/checkpoint"
-VERSION = 1
-CROWD_FORMAT = "crowdnav-mz/learned-humans"
-"""Learned-crowd checkpoints (``best.pt`` / ``last.pt`` of ``train_humans``)."""
-CROWD_VERSION = 2
-RESUME_FORMAT = "crowdnav-mz/resume"
-"""The training state (``resume.pt``) of ``python -m crowdnav_mz.train``."""
-CROWD_RESUME_FORMAT = "crowdnav-mz/crowd-resume"
-"""The training state (``resume.pt``) of ``python -m crowdnav_mz.train_humans``."""
-RESUME_VERSION = 1
-
-
-@dataclass(frozen=True)
-class Kind:
-    """A kind of file: what to call it, the version this code reads, where it belongs."""
-
-    noun: str
-    version: int
-    use: str
-
-    @property
-    def name(self) -> str:
-        return f"a {self.noun}"
-
-
-KINDS: dict[str, Kind] = {
-    FORMAT: Kind("robot checkpoint", VERSION,
-                 "robot checkpoints load with --checkpoint"),
-    CROWD_FORMAT: Kind("learned-crowd checkpoint", CROWD_VERSION,
-                       "crowd checkpoints load with --humans learned --humans-checkpoint"),
-    RESUME_FORMAT: Kind("robot training run's resume.pt", RESUME_VERSION,
-                        "resume.pt is read by train --resume; its robot is the run's best.pt or last.pt"),
-    CROWD_RESUME_FORMAT: Kind("crowd training run's resume.pt", RESUME_VERSION,
-                              "resume.pt is read by train_humans --resume; its crowd is the run's"
-                              " best.pt or last.pt"),
-}
-
-# Resume files from before they named their format: recognised by their keys.
-_LEGACY_KEYS = {RESUME_FORMAT: {"run_config", "episode", "learner", "buffer", "rng"},
-                CROWD_RESUME_FORMAT: {"run_config", "update", "net", "optimizer"}}
-
-
-def _numpy_globals() -> list[Any]:
-    """The only types besides torch's own that :func:`load_data` builds: numpy arrays (rebuilt
-    by numpy's ``_reconstruct``) of float32, float64, int64 or bool, as old resume files hold
-    them. None of them runs code."""
-    import numpy as np
-
-    core = getattr(np, "_core", None) or np.core        # numpy 2 renamed numpy.core
-    reconstruct = core.multiarray._reconstruct
-    return [reconstruct, (reconstruct, "numpy.core.multiarray._reconstruct"),  # numpy 1 pickles
-            np.ndarray, np.dtype, type(np.dtype(np.float32)), type(np.dtype(np.int64)),
-            type(np.dtype(np.float64)), type(np.dtype(np.bool_))]
-
+__all__ = ["CROWD_FORMAT", "CROWD_RESUME_FORMAT", "CROWD_VERSION", "FORMAT", "KINDS", "RESUME_FORMAT",
+           "RESUME_VERSION", "VERSION", "Checkpoint", "CheckpointWriteError", "as_arrays", "as_tensors",
+           "checkpoint_dict", "kind_of", "learner_from_dict", "load_checkpoint", "load_data",
+           "load_robot", "save_checkpoint", "save_torch_atomic"]
 
 CheckpointWriteError = FileWriteError
 """A file could not be written (the disk is full, the directory is read-only, …): an ``OSError``
@@ -99,6 +42,8 @@ naming the file (:class:`crowdnav_mz.files.FileWriteError`)."""
 
 @dataclass
 class Checkpoint:
+    """A robot checkpoint read back (:func:`load_checkpoint`), its learner rebuilt."""
+
     learner: D3QNLearner
     label: str
     scenario: dict[str, Any]
@@ -106,21 +51,9 @@ class Checkpoint:
     metrics: dict[str, Any]
 
 
-# --- writing -----------------------------------------------------------------------------------
-
-
-def save_torch_atomic(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` through :func:`crowdnav_mz.files.write_atomically`: a temporary file in the
-    same directory, renamed over ``path``. If the write fails — a full disk, a read-only
-    directory — ``path`` is left as it was and :class:`CheckpointWriteError` (an ``OSError``)
-    names it."""
-    import torch
-
-    write_atomically(path, lambda file: torch.save(obj, file))
-
-
 def checkpoint_dict(learner: D3QNLearner, *, label: str, scenario: dict[str, Any], episode: int,
                     metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The robot checkpoint of ``learner`` as a dict (the layout of the module docstring)."""
     return {"format": FORMAT, "version": VERSION, "label": label,
             "model": learner.model_config.to_dict(), "train": asdict(learner.train_config),
             "scenario": scenario, "time_step_s": learner.time_step_s, "v_pref": learner.v_pref,
@@ -130,6 +63,7 @@ def checkpoint_dict(learner: D3QNLearner, *, label: str, scenario: dict[str, Any
 
 
 def save_checkpoint(path: str | os.PathLike, learner: D3QNLearner, **info: Any) -> None:
+    """Write :func:`checkpoint_dict` of ``learner`` (``info``: its keywords) atomically."""
     save_torch_atomic(checkpoint_dict(learner, **info), path)
 
 
@@ -149,78 +83,8 @@ def as_arrays(state: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in state.items()}
 
 
-# --- reading -----------------------------------------------------------------------------------
-
-
-def kind_of(data: Any) -> str | None:
-    """The format of a loaded file (one of :data:`KINDS`), or None if it is none of ours."""
-    if not isinstance(data, Mapping):
-        return None
-    fmt = data.get("format")
-    if fmt in KINDS:
-        return fmt
-    if fmt is None:
-        for legacy, keys in _LEGACY_KEYS.items():
-            if keys <= set(data):
-                return legacy
-    return None
-
-
-def load_data(path: str | os.PathLike, fmt: str, map_location: str = "cpu") -> dict[str, Any]:
-    """Read the file at ``path`` as data only (see the module docstring) and check that it is of
-    kind ``fmt`` (a key of :data:`KINDS`) in the version this code reads.
-
-    ``FileNotFoundError`` if there is no such file; ``ValueError`` naming the path and what it is
-    not for anything else; ``OSError`` if it cannot be read."""
-    import torch
-
-    kind = KINDS[fmt]
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{kind.noun} {str(path)!r} does not exist")
-    if not path.is_file():
-        raise ValueError(f"{str(path)!r} is not {kind.name}: it is a directory, not a file")
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "Detected pickle protocol", UserWarning)
-            with torch.serialization.safe_globals(_numpy_globals()):
-                data = torch.load(path, map_location=map_location, weights_only=True)
-    except OSError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - whatever a weights-only load refuses is not ours
-        raise ValueError(f"{str(path)!r} is not {kind.name}: {_why_unreadable(exc)}") from None
-    found = kind_of(data)
-    if found != fmt:
-        if found is None:
-            raise ValueError(f"{str(path)!r} is not {kind.name}: it is no file of this suite"
-                             f" (no format {fmt!r})")
-        raise ValueError(f"{str(path)!r} is {KINDS[found].name}, not {kind.name}"
-                         f" ({KINDS[found].use})")
-    version = data.get("version", RESUME_VERSION if fmt in _LEGACY_KEYS else None)
-    if version != kind.version:
-        raise ValueError(f"{str(path)!r}: {kind.noun} version"
-                         f" {version!r}, this code reads version {kind.version}")
-    return data
-
-
-def _why_unreadable(exc: Exception) -> str:
-    """One line on why ``torch.load(weights_only=True)`` refused a file."""
-    text = str(exc)
-    code = re.search(r"GLOBAL ([\w.]+)|got <class '([\w.]+)'>", text)
-    if code:
-        name = next(g for g in code.groups() if g)
-        return (f"it holds Python objects ({name}) that would have to run code to load, and files"
-                " are loaded as data only")
-    if isinstance(exc, EOFError):
-        return "it is empty or truncated"
-    if "zip archive" in text or "central directory" in text:
-        return "it is truncated or corrupt (its zip archive is incomplete)"
-    detail = re.search(r"WeightsUnpickler error: \s*(.+)", text)
-    reason = detail.group(1).strip() if detail else first_line(exc)
-    return f"it is not a torch file, or it is corrupt ({reason})"
-
-
 def learner_from_dict(d: dict[str, Any]) -> D3QNLearner:
+    """The learner a robot checkpoint's dict describes, its networks loaded."""
     from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
     from crowdnav_mz.agents.networks import ModelConfig
     from crowdnav_mz.scenario import RewardSpec
@@ -241,3 +105,31 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> Check
     except (KeyError, TypeError, RuntimeError) as exc:
         raise ValueError(f"{str(path)!r}: a robot checkpoint with missing or mismatched parts"
                          f" ({type(exc).__name__}: {first_line(exc)})") from None
+
+
+def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | None = None, *,
+               compile: bool = False, threads: int | None = None,
+               map_location: str = "cpu") -> D3QNRobot:
+    """A trained robot (:class:`~crowdnav_mz.agents.d3qn.D3QNRobot`) from a robot checkpoint
+    (``best.pt`` / ``last.pt`` of a run; the robot is named by the checkpoint's label) or the
+    shipped robot named ``pretrained`` (:mod:`crowdnav_mz.agents.shipped`; named so): exactly one
+    of the two. ``threads`` sets torch's CPU threads first; ``compile`` runs the planner through
+    ``torch.compile`` (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.compile`).
+
+    ``ValueError`` for neither or both, for an unknown shipped name and for a file that is not a
+    robot checkpoint (:func:`load_checkpoint`); ``FileNotFoundError`` for a missing file."""
+    if (checkpoint is None) == (pretrained is None):
+        raise ValueError("load_robot needs a robot checkpoint or the name of a shipped robot, one"
+                         " of the two")
+    import torch
+
+    from crowdnav_mz.agents.d3qn import D3QNRobot
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    path = checkpoint if pretrained is None else shipped.path(pretrained)
+    ckpt = load_checkpoint(path, map_location)
+    robot = D3QNRobot(ckpt.learner, name=ckpt.label if pretrained is None else pretrained)
+    if compile:
+        robot.learner.compile()
+    return robot

@@ -68,6 +68,7 @@ from crowdnav_mz.agents.networks import (N_ACTIONS, ROBOT_DIM, ModelConfig, QNet
                                          count_parameters, make_curiosity)
 from crowdnav_mz.agents.planning import Lookahead
 from crowdnav_mz.scenario import RewardSpec
+from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S
 
 
 @dataclass(frozen=True)
@@ -218,7 +219,7 @@ class D3QNLearner:
     reward weights are the scenario's (they define the simulated transitions' rewards)."""
 
     def __init__(self, model: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig(), *,
-                 time_step_s: float = 0.25, v_pref: float = 1.0,
+                 time_step_s: float = DEFAULT_TIME_STEP_S, v_pref: float = 1.0,
                  reward_weights: RewardSpec = RewardSpec()) -> None:
         self.model_config, self.train_config = model, train
         self.time_step_s, self.v_pref = float(time_step_s), float(v_pref)
@@ -556,21 +557,15 @@ class D3QNLearner:
 
 
 class D3QNRobot:
-    """A trained (or training) learner as a robot agent for :func:`crowdnav_mz.evaluate.run_episodes`:
-    ``act(obs)`` returns the planned action index (unicycle kinematics)."""
+    """A trained (or training) learner as a robot agent for
+    :func:`crowdnav_mz.evaluation.run_episodes`: ``act(obs)`` returns the planned action index
+    (unicycle kinematics). A saved one loads with :func:`crowdnav_mz.agents.checkpoint.load_robot`."""
 
     kinematics = "unicycle"
 
     def __init__(self, learner: D3QNLearner, name: str = "hyp2nav") -> None:
         self.learner = learner
         self.name = name
-
-    @classmethod
-    def from_checkpoint(cls, path, map_location: str = "cpu") -> "D3QNRobot":
-        from crowdnav_mz.agents.checkpoint import load_checkpoint
-
-        ckpt = load_checkpoint(path, map_location)
-        return cls(ckpt.learner, name=ckpt.label)
 
     def bind(self, env: Any) -> None:
         if getattr(env, "kinematics", "unicycle") != "unicycle":

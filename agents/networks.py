@@ -41,10 +41,9 @@ from torch import Tensor, nn
 
 from crowdnav_mz.agents import hyperbolic as hyp
 from crowdnav_mz.agents._attention_kernels import pair_attention, pair_scores
+from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_VEL, H_VX, HUMAN_DIM, N_ACTIONS,
+                                ROBOT_DIM, robot_obs_n_humans)
 
-ROBOT_DIM = 9
-HUMAN_DIM = 5
-N_ACTIONS = 81
 NODE_DIM = 32
 ATTENTION_SLOPE = 0.04
 FUSED_ATTENTION = True
@@ -53,11 +52,9 @@ materialises the pair tensor: the reference implementation the benchmarks compar
 
 
 def split_obs(obs: Tensor) -> tuple[Tensor, Tensor]:
-    """``(B, 9 + 5n)`` → robot ``(B, 9)`` and humans ``(B, n, 5)``."""
-    extra = obs.shape[-1] - ROBOT_DIM
-    if extra < 0 or extra % HUMAN_DIM:
-        raise ValueError(f"a robot observation has 9 + 5n entries, got {obs.shape[-1]}")
-    return obs[:, :ROBOT_DIM], obs[:, ROBOT_DIM:].reshape(obs.shape[0], extra // HUMAN_DIM, HUMAN_DIM)
+    """``(B, 9 + 5n)`` → robot ``(B, ROBOT_DIM)`` and humans ``(B, n, HUMAN_DIM)``."""
+    n = robot_obs_n_humans(obs.shape[-1])
+    return obs[:, :ROBOT_DIM], obs[:, ROBOT_DIM:].reshape(obs.shape[0], n, HUMAN_DIM)
 
 
 def mlp(dims: list[int], last_relu: bool = False) -> nn.Sequential:
@@ -278,7 +275,7 @@ class StatePredictor(nn.Module):
     """Next human states ``(B, n, 5)`` in the *current* observation frame, from the current
     observation: a constant-velocity step corrected by an MLP on each human's node feature."""
 
-    def __init__(self, time_step_s: float = 0.25) -> None:
+    def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S) -> None:
         super().__init__()
         self.time_step_s = float(time_step_s)
         self.encoder = GraphEncoder()
@@ -289,7 +286,8 @@ class StatePredictor(nn.Module):
         if humans.shape[1] == 0:
             return humans
         delta = self.motion(self.encoder(obs)[:, 1:])
-        base = torch.cat([humans[..., :2] + self.time_step_s * humans[..., 2:4], humans[..., 2:]], -1)
+        base = torch.cat([humans[..., H_POS] + self.time_step_s * humans[..., H_VEL],
+                          humans[..., H_VX:]], -1)
         return base + delta
 
 
@@ -471,3 +469,17 @@ def count_parameters(module: nn.Module | None, trainable_only: bool = False) -> 
     if module is None:
         return 0
     return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+def radius_and_attention(q: QNetwork, obs: np.ndarray) -> tuple[float, np.ndarray]:
+    """For one robot observation: the radius of ``q``'s head embedding (geodesic ``d(0, z)`` for
+    the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
+    attention layer ``(1 + n,)`` (entry 0: itself)."""
+    with torch.no_grad():
+        z = q.head.embed(q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32)))
+        att = q.encoder.last_attention[0].numpy().copy()
+        if isinstance(q.head, HyperPlannerHead):
+            radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
+        else:
+            radius = float(torch.linalg.vector_norm(z[0]))
+    return radius, att

@@ -16,8 +16,9 @@ the avoiding is its own.
 
 Static obstacles: the observation carries no walls, so in a scenario with ``[[obstacles]]`` the
 robot uses the map — ``bind(env)`` takes the scenario's obstacles (RVO2's obstacle tree, built
-once), and each ``act`` reads the robot's pose from that environment to express them in the
-observation frame (a map-and-localisation baseline). Without obstacles it uses the observation
+once), and each ``act`` reads the observation frame's pose in the world from that environment
+(:meth:`~crowdnav_mz.env.CrowdNavParallelEnv.robot_frame`) to express them in it (a
+map-and-localisation baseline). Without obstacles it uses the observation
 only.
 """
 
@@ -28,12 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from crowdnav_mz.policies.base import NEIGHBOR_DIM, SELF_DIM
 from crowdnav_mz.policies.orca import ORCA, orca_from_obs, orca_from_obs_obstacles
 from crowdnav_mz.policies.orca_obstacles import build_obstacles
-
-ROBOT_OBS_DIM = 9
-HUMAN_DIM = 5
+from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, GX, H_POS, H_RADIUS_SUM, H_VEL, HUMAN_DIM,
+                                N_MASK, N_POS, N_RADIUS, N_VEL, NEIGHBOR_DIM, R_GOAL_DIST,
+                                R_RADIUS, R_V_PREF, R_VEL, RADIUS, ROBOT_DIM, SELF_DIM, V_PREF,
+                                VEL, human_obs_dim, robot_obs_n_humans)
 
 
 class ORCARobot:
@@ -42,7 +43,7 @@ class ORCARobot:
     name = "orca"
     kinematics = "velocity"
 
-    def __init__(self, *, time_step_s: float = 0.25, safety_space_m: float = 0.2,
+    def __init__(self, *, time_step_s: float = DEFAULT_TIME_STEP_S, safety_space_m: float = 0.2,
                  safety_on: str = "humans", **orca_params: Any) -> None:
         if safety_on not in ("humans", "both"):
             raise ValueError(f"safety_on must be 'humans' or 'both', got {safety_on!r}")
@@ -62,10 +63,7 @@ class ORCARobot:
 
     def _frame_obstacles(self) -> tuple[np.ndarray, np.ndarray]:
         """The obstacle vertices and edge directions in the robot's observation frame."""
-        env = self._env
-        p = np.asarray(env.world.position[0], dtype=np.float64)
-        g = np.asarray(env.robot_goal, dtype=np.float64)
-        phi = math.atan2(g[1] - p[1], g[0] - p[0])
+        p, phi = self._env.robot_frame()
         c, s = math.cos(phi), math.sin(phi)
         to_frame = np.array([[c, -s], [s, c]])          # row vectors: v @ to_frame = R(-phi) v
         ob = self._obstacles
@@ -77,26 +75,25 @@ class ORCARobot:
 
     def joint_state_rows(self, obs: np.ndarray) -> np.ndarray:
         """The robot observation(s) ``(B, 9 + 5n)`` rewritten in the human-observation layout
-        ``(B, 8 + 7n)`` of :mod:`crowdnav_mz.policies.base` (own state, then the humans)."""
+        ``(B, 8 + 7n)`` (:mod:`crowdnav_mz.spaces`): own state at the origin (goal at
+        ``(d_goal, 0)``), then the humans as neighbour slots."""
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
-        extra = obs.shape[1] - ROBOT_OBS_DIM
-        if extra < 0 or extra % HUMAN_DIM:
-            raise ValueError(f"a robot observation has 9 + 5n entries, got {obs.shape[1]}")
-        n = extra // HUMAN_DIM
+        n = robot_obs_n_humans(obs.shape[1])
         b = obs.shape[0]
-        rows = np.zeros((b, SELF_DIM + NEIGHBOR_DIM * n), np.float32)
-        r_robot = obs[:, 4]
-        rows[:, 2:4] = obs[:, 2:4]
-        rows[:, 4] = r_robot
-        rows[:, 5] = obs[:, 5]          # goal at (d_goal, 0) in the robot frame
-        rows[:, 7] = obs[:, 7]
-        humans = obs[:, ROBOT_OBS_DIM:].reshape(b, n, HUMAN_DIM)
+        rows = np.zeros((b, human_obs_dim(n)), np.float32)
+        r_robot = obs[:, R_RADIUS]
+        rows[:, VEL] = obs[:, R_VEL]
+        rows[:, RADIUS] = r_robot
+        rows[:, GX] = obs[:, R_GOAL_DIST]
+        rows[:, V_PREF] = obs[:, R_V_PREF]
+        humans = obs[:, ROBOT_DIM:].reshape(b, n, HUMAN_DIM)
         slots = rows[:, SELF_DIM:].reshape(b, n, NEIGHBOR_DIM)
-        slots[..., 0:4] = humans[..., 0:4]
-        slots[..., 4] = humans[..., 4] - r_robot[:, None]
+        slots[..., N_POS] = humans[..., H_POS]
+        slots[..., N_VEL] = humans[..., H_VEL]
+        slots[..., N_RADIUS] = humans[..., H_RADIUS_SUM] - r_robot[:, None]
         if self.safety_on == "humans":
-            slots[..., 4] += self._orca.safety_space_m
-        slots[..., 6] = 1.0
+            slots[..., N_RADIUS] += self._orca.safety_space_m
+        slots[..., N_MASK] = 1.0
         return rows
 
     def act(self, obs: np.ndarray) -> np.ndarray:

@@ -1,16 +1,18 @@
 """One-step look-ahead in the robot's observation frame: robot kinematics, frame change, and the
 reward estimator of SG-D3QN's planner (SPEC sections 2 and 4).
 
-All functions are batched torch code on observations in the environment's layout
-(:mod:`crowdnav_mz.env`): ``(B, 9 + 5n)``, robot at the origin, x axis towards the goal. Human
-states ``(B, n, 5)`` are ``(px, py, vx, vy, r_h + r_robot)``.
+All functions are batched torch code on observations in the environment's layout (the columns of
+:mod:`crowdnav_mz.spaces`, tabled in :mod:`crowdnav_mz.env`): ``(B, 9 + 5n)``, robot at the
+origin, x axis towards the goal. Human states ``(B, n, HUMAN_DIM)`` are the human rows of that
+layout, ``(px, py, vx, vy, r_h + r_robot)``.
 
 Given the current observation ``s`` (frame ``F_t``), a unicycle action and the humans' next
-states expressed in ``F_t``, :func:`next_observation` builds the next observation exactly as the
-environment would (frame ``F_{t+1}``: origin at the robot's new position, x axis to the goal);
-:func:`estimate_reward` scores the step with the environment's reward, from the closest approach
-under linear relative motion. With the humans' true next states both are exact (tested against
-the environment); in planning the humans come from the state predictor.
+states expressed in ``F_t``, :meth:`Lookahead.next_observation` builds the next observation
+exactly as the environment would (frame ``F_{t+1}``: origin at the robot's new position, x axis
+to the goal); :meth:`Lookahead.estimate_reward` scores the step with the environment's reward,
+from the closest approach under linear relative motion (:func:`closest_approach`). With the
+humans' true next states both are exact (tested against the environment); in planning the
+humans come from the state predictor.
 """
 
 from __future__ import annotations
@@ -20,18 +22,47 @@ import math
 import torch
 from torch import Tensor
 
-from crowdnav_mz.agents.networks import HUMAN_DIM, ROBOT_DIM
-from crowdnav_mz.env import unicycle_actions
+from crowdnav_mz.agents.networks import split_obs
 from crowdnav_mz.scenario import RewardSpec
+from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY,
+                                HUMAN_DIM, R_GOAL_DIST, R_GOAL_HEADING, R_HEADING, R_POS,
+                                R_RADIUS, R_V_PREF, R_VX, R_VY, ROBOT_DIM, unicycle_actions)
+
 
 def _wrap(a: Tensor) -> Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
+def _human_rows(columns: dict[int, Tensor]) -> Tensor:
+    """Human rows ``(..., HUMAN_DIM)`` from their columns, keyed by column index."""
+    return torch.stack([columns[k] for k in range(HUMAN_DIM)], -1)
+
+
+def closest_approach(d0: Tensor, d1: Tensor) -> Tensor:
+    """Smallest distance ``(...)`` over a step between agents moving linearly from relative
+    positions ``d0`` at its start to ``d1`` at its end (``(..., 2)``).
+
+    The formula of the environment's :func:`crowdnav_mz._kernels.closest_approach` with the
+    step's relative displacement ``dd = d1 − d0 = Δv·dt`` in place of ``Δv``: closest at the
+    fraction ``s* = clip(−d0·dd / |dd|², 0, 1)`` of the step (``τ* = s*·dt``; ``s* = 0`` when
+    ``dd = 0``), the distance ``|d0 + s*·dd|``. It stays a torch function because the planner
+    evaluates it batched over every action and human on tensors, in float32 (from the true next
+    states it reproduces the environment's float64 rewards to 1e-4, ``tests/test_learner.py``),
+    and the shipped robots were trained and evaluated with exactly this arithmetic.
+    """
+    dd = d1 - d0
+    denom = (dd * dd).sum(-1)
+    tau = torch.where(denom > 0, -(d0 * dd).sum(-1) / denom.clamp_min(1e-12),
+                      torch.zeros_like(denom)).clamp(0.0, 1.0)
+    closest = d0 + tau[..., None] * dd
+    return torch.sqrt((closest * closest).sum(-1))
+
+
 class Lookahead:
     """Kinematics and reward model of one scenario: ``Lookahead(time_step_s, scenario.reward)``."""
 
-    def __init__(self, time_step_s: float = 0.25, weights: RewardSpec = RewardSpec()) -> None:
+    def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S,
+                 weights: RewardSpec = RewardSpec()) -> None:
         self.dt = float(time_step_s)
         self.w = weights
         rot, speed = unicycle_actions(1.0)   # speeds scale with the observation's v_pref
@@ -41,34 +72,35 @@ class Lookahead:
     def displacement(self, obs: Tensor, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Robot velocity ``(B, 2)``, heading ``(B,)`` after the action, and displacement
         ``(B, 2)``, all in the observation frame."""
-        heading = obs[:, 8] + self.rotation[action]
-        speed = self.speed_fraction[action] * obs[:, 7]
+        heading = obs[:, R_HEADING] + self.rotation[action]
+        speed = self.speed_fraction[action] * obs[:, R_V_PREF]
         vel = torch.stack([speed * torch.cos(heading), speed * torch.sin(heading)], -1)
         return vel, heading, vel * self.dt
 
     def next_observation(self, obs: Tensor, action: Tensor, humans_next: Tensor) -> Tensor:
         """The observation after ``action`` given the humans' next states in the current frame."""
         vel, heading, p = self.displacement(obs, action)
-        gx = obs[:, 5] - p[:, 0]
+        gx = obs[:, R_GOAL_DIST] - p[:, 0]
         gy = -p[:, 1]
         phi = torch.atan2(gy, gx)
         c, s = torch.cos(phi), torch.sin(phi)
         out = torch.empty_like(obs)
-        out[:, 0:2] = 0.0
-        out[:, 2] = vel[:, 0] * c + vel[:, 1] * s
-        out[:, 3] = -vel[:, 0] * s + vel[:, 1] * c
-        out[:, 4] = obs[:, 4]
-        out[:, 5] = torch.sqrt(gx * gx + gy * gy)
-        out[:, 6] = 0.0
-        out[:, 7] = obs[:, 7]
-        out[:, 8] = _wrap(heading - phi)
+        out[:, R_POS] = 0.0
+        out[:, R_VX] = vel[:, 0] * c + vel[:, 1] * s
+        out[:, R_VY] = -vel[:, 0] * s + vel[:, 1] * c
+        out[:, R_RADIUS] = obs[:, R_RADIUS]
+        out[:, R_GOAL_DIST] = torch.sqrt(gx * gx + gy * gy)
+        out[:, R_GOAL_HEADING] = 0.0
+        out[:, R_V_PREF] = obs[:, R_V_PREF]
+        out[:, R_HEADING] = _wrap(heading - phi)
         if humans_next.shape[1]:
             c, s = c[:, None], s[:, None]
-            rx = humans_next[..., 0] - p[:, None, 0]
-            ry = humans_next[..., 1] - p[:, None, 1]
-            vx, vy = humans_next[..., 2], humans_next[..., 3]
-            h = torch.stack([rx * c + ry * s, -rx * s + ry * c, vx * c + vy * s, -vx * s + vy * c,
-                             humans_next[..., 4]], -1)
+            rx = humans_next[..., H_PX] - p[:, None, 0]
+            ry = humans_next[..., H_PY] - p[:, None, 1]
+            vx, vy = humans_next[..., H_VX], humans_next[..., H_VY]
+            h = _human_rows({H_PX: rx * c + ry * s, H_PY: -rx * s + ry * c,
+                             H_VX: vx * c + vy * s, H_VY: -vx * s + vy * c,
+                             H_RADIUS_SUM: humans_next[..., H_RADIUS_SUM]})
             out[:, ROBOT_DIM:] = h.reshape(obs.shape[0], -1)
         return out
 
@@ -76,13 +108,14 @@ class Lookahead:
         """Invert the frame change: the humans of ``next_obs`` expressed in ``obs``'s frame
         (the state predictor's training target)."""
         _, _, p = self.displacement(obs, action)
-        phi = torch.atan2(-p[:, 1], obs[:, 5] - p[:, 0])
+        phi = torch.atan2(-p[:, 1], obs[:, R_GOAL_DIST] - p[:, 0])
         c, s = torch.cos(phi)[:, None], torch.sin(phi)[:, None]
-        b = obs.shape[0]
-        h = next_obs[:, ROBOT_DIM:].reshape(b, -1, HUMAN_DIM)
-        x, y, vx, vy = h[..., 0], h[..., 1], h[..., 2], h[..., 3]
-        return torch.stack([x * c - y * s + p[:, None, 0], x * s + y * c + p[:, None, 1],
-                            vx * c - vy * s, vx * s + vy * c, h[..., 4]], -1)
+        _, h = split_obs(next_obs)
+        x, y, vx, vy = h[..., H_PX], h[..., H_PY], h[..., H_VX], h[..., H_VY]
+        return _human_rows({H_PX: x * c - y * s + p[:, None, 0],
+                            H_PY: x * s + y * c + p[:, None, 1],
+                            H_VX: vx * c - vy * s, H_VY: vx * s + vy * c,
+                            H_RADIUS_SUM: h[..., H_RADIUS_SUM]})
 
     def estimate_reward(self, obs: Tensor, action: Tensor, humans_next: Tensor
                         ) -> tuple[Tensor, Tensor]:
@@ -90,25 +123,20 @@ class Lookahead:
         the environment's formula with the humans moving linearly to ``humans_next``."""
         w = self.w
         _, _, p = self.displacement(obs, action)
-        dg_before = obs[:, 5]
-        dg_after = torch.sqrt((obs[:, 5] - p[:, 0]) ** 2 + p[:, 1] ** 2)
+        dg_before = obs[:, R_GOAL_DIST]
+        dg_after = torch.sqrt((obs[:, R_GOAL_DIST] - p[:, 0]) ** 2 + p[:, 1] ** 2)
         b = obs.shape[0]
-        humans = obs[:, ROBOT_DIM:].reshape(b, -1, HUMAN_DIM)
+        _, humans = split_obs(obs)
         if humans.shape[1]:
-            d0 = humans[..., :2]                                  # relative position at t
-            d1 = humans_next[..., :2] - p[:, None, :]             # at t + dt
-            dd = d1 - d0
-            denom = (dd * dd).sum(-1)
-            tau = torch.where(denom > 0, -(d0 * dd).sum(-1) / denom.clamp_min(1e-12),
-                              torch.zeros_like(denom)).clamp(0.0, 1.0)
-            closest = d0 + tau[..., None] * dd
-            gap = torch.sqrt((closest * closest).sum(-1)) - humans[..., 4]
+            d0 = humans[..., H_POS]                               # relative position at t
+            d1 = humans_next[..., H_POS] - p[:, None, :]          # at t + dt
+            gap = closest_approach(d0, d1) - humans[..., H_RADIUS_SUM]
             collision = (gap < 0).any(-1)
             discomfort = torch.clamp(gap - w.discomfort_dist_m, max=0.0).sum(-1)
         else:
             collision = torch.zeros(b, dtype=torch.bool)
             discomfort = torch.zeros(b)
-        success = (dg_after < obs[:, 4]) & ~collision
+        success = (dg_after < obs[:, R_RADIUS]) & ~collision
         terminal = torch.where(collision, torch.full_like(dg_after, w.collision),
                                torch.where(success, torch.full_like(dg_after, w.success),
                                            torch.zeros_like(dg_after)))

@@ -64,13 +64,13 @@ def play(episodes: int, out: Path) -> None:
     """The child's work: every case's test episodes 0 … episodes − 1, saved to ``out`` (npz)."""
     import torch
 
-    from crowdnav_mz import pretrained
-    from crowdnav_mz.evaluate import episode_trajectory, make_robot
+    from crowdnav_mz.agents.checkpoint import load_robot
+    from crowdnav_mz.evaluation import episode_trajectory, make_robot
 
     torch.set_num_threads(1)
     arrays = {}
     for robot_name, crowd, scenario in CASES:
-        robot = make_robot("orca") if robot_name == "orca" else pretrained.load(robot_name)
+        robot = make_robot("orca") if robot_name == "orca" else load_robot(pretrained=robot_name)
         for seed in range(episodes):
             ep = episode_trajectory(robot, scenario, crowd, seed)
             key = f"{robot_name}|{crowd}|{scenario}|{seed}"

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from crowdnav_mz.agents import networks
+from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot
 from crowdnav_mz.agents.networks import ModelConfig
 from crowdnav_mz.wrappers import RobotEnv
@@ -88,8 +89,8 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     # (eager, compiled) pairs of the same weights
     if a.checkpoint:
-        robot = D3QNRobot.from_checkpoint(a.checkpoint)
-        models = {robot.name: (robot.learner, D3QNRobot.from_checkpoint(a.checkpoint).learner)}
+        robot = load_robot(a.checkpoint)
+        models = {robot.name: (robot.learner, load_robot(a.checkpoint).learner)}
     else:
         models = {}
         for k, c in MODELS.items():

@@ -68,6 +68,7 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
 
     from crowdnav_mz.agents import networks
     from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer
+    from crowdnav_mz.spaces import N_ACTIONS
     from crowdnav_mz.wrappers import RobotEnv
 
     env = RobotEnv(scenario, split="train")
@@ -75,7 +76,7 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=0)
     while buf.size < 2000:
-        a = int(rng.integers(81))
+        a = int(rng.integers(N_ACTIONS))
         nxt, r, term, trunc, _ = env.step(a)
         buf.add(obs, a, r, term, nxt)
         obs = nxt if not (term or trunc) else env.reset()[0]
@@ -111,7 +112,7 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
 
 
 def timed_run(scenario: str, episodes: int, threads: int) -> dict:
-    from crowdnav_mz.train import Options, train
+    from crowdnav_mz.robot_training import Options, train
 
     with tempfile.TemporaryDirectory() as d:
         o = Options(scenario=scenario, episodes=episodes, out=str(Path(d) / "run"),

@@ -1,9 +1,9 @@
 """Compiled (numba) kernels of one environment step: integration, closest approaches, goal
-distances and both observation layouts. Pure functions on arrays; the environment does the
-bookkeeping in Python around one call of each.
+distances, wall distances and both observation layouts. Pure functions on arrays; the world and
+the environment do the bookkeeping in Python around one call of each.
 
-Agent 0 is the robot, agents ``1…n`` the humans; the layouts are documented in
-:mod:`crowdnav_mz.env` (robot) and :mod:`crowdnav_mz.policies.base` (humans).
+Agent 0 is the robot, agents ``1…n`` the humans; the observation columns are the names of
+:mod:`crowdnav_mz.spaces` (read here as compile-time constants), tabled in :mod:`crowdnav_mz.env`.
 """
 
 from __future__ import annotations
@@ -12,6 +12,11 @@ import math
 
 import numba
 import numpy as np
+
+from crowdnav_mz.spaces import (GX, GY, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY, HUMAN_DIM, N_DX,
+                                N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX,
+                                PY, R_GOAL_DIST, R_GOAL_HEADING, R_HEADING, R_PX, R_PY, R_RADIUS,
+                                R_V_PREF, R_VX, R_VY, RADIUS, ROBOT_DIM, SELF_DIM, V_PREF, VX, VY)
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -39,16 +44,35 @@ def limit_speed(v: np.ndarray, v_max: np.ndarray) -> None:
             v[i, 1] *= f
 
 
+@numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+def closest_approach(dpx, dpy, dvx, dvy, dt):
+    """Smallest centre distance over ``[t, t + dt]`` between two agents moving linearly, from
+    their relative position ``Δp = (dpx, dpy)`` at ``t`` and relative velocity ``Δv = (dvx, dvy)``
+    (other minus own, or the reverse: the distance is the same).
+
+    The relative motion ``d(τ) = Δp + Δv·τ`` is closest at ``τ* = clip(−Δp·Δv / |Δv|², 0, dt)``
+    (``τ* = 0`` when ``Δv = 0``). The one implementation of the formula in the environment: the
+    step (:func:`advance`) and the world's query (:func:`closest_approaches`) call it; the
+    planner's batched torch estimate (:func:`crowdnav_mz.agents.planning.closest_approach`) is
+    the same formula over the step's displacements.
+    """
+    vv = dvx * dvx + dvy * dvy
+    tau = 0.0
+    if vv > 0.0:
+        tau = -(dpx * dvx + dpy * dvy) / vv
+        tau = min(max(tau, 0.0), dt)
+    cx = dpx + dvx * tau
+    cy = dpy + dvy * tau
+    return math.sqrt(cx * cx + cy * cy)
+
+
 @_jit
-def advance(pos, vel, radius, dt, robot_goal, human_goals, new_pos, d_robot, h_gap,
-            h_goal_before, h_goal_after):
+def advance(pos, vel, radius, dt, new_pos, d_robot, h_gap):
     """One kinematic step, ``new_pos = pos + vel·dt``, and the step's distances.
 
     Writes ``d_robot[i]``: closest surface distance robot–human ``i`` during the step under linear
-    relative motion (``τ* = clip(−Δp·Δv/|Δv|², 0, dt)``); ``h_gap[i]``: smallest end-of-step
-    surface distance from human ``i`` to another human (inf with one human);
-    ``h_goal_before/after[i]``: human ``i``'s distance to its goal. Returns the robot's goal
-    distance before and after.
+    relative motion (:func:`closest_approach` minus both radii); ``h_gap[i]``: smallest
+    end-of-step surface distance from human ``i`` to another human (inf with one human).
     """
     n_all = pos.shape[0]
     n = n_all - 1
@@ -57,21 +81,9 @@ def advance(pos, vel, radius, dt, robot_goal, human_goals, new_pos, d_robot, h_g
         new_pos[a, 1] = pos[a, 1] + vel[a, 1] * dt
     for i in range(n):
         a = i + 1
-        dpx = pos[a, 0] - pos[0, 0]
-        dpy = pos[a, 1] - pos[0, 1]
-        dvx = vel[a, 0] - vel[0, 0]
-        dvy = vel[a, 1] - vel[0, 1]
-        vv = dvx * dvx + dvy * dvy
-        tau = 0.0
-        if vv > 0.0:
-            tau = -(dpx * dvx + dpy * dvy) / vv
-            tau = min(max(tau, 0.0), dt)
-        cx = dpx + dvx * tau
-        cy = dpy + dvy * tau
-        d_robot[i] = math.sqrt(cx * cx + cy * cy) - radius[0] - radius[a]
-        h_goal_before[i] = math.hypot(human_goals[i, 0] - pos[a, 0], human_goals[i, 1] - pos[a, 1])
-        h_goal_after[i] = math.hypot(human_goals[i, 0] - new_pos[a, 0],
-                                     human_goals[i, 1] - new_pos[a, 1])
+        d_robot[i] = closest_approach(pos[a, 0] - pos[0, 0], pos[a, 1] - pos[0, 1],
+                                      vel[a, 0] - vel[0, 0], vel[a, 1] - vel[0, 1], dt) \
+            - radius[0] - radius[a]
         h_gap[i] = np.inf
     for i in range(n):
         a = i + 1
@@ -83,41 +95,65 @@ def advance(pos, vel, radius, dt, robot_goal, human_goals, new_pos, d_robot, h_g
                 h_gap[i] = g
             if g < h_gap[j]:
                 h_gap[j] = g
-    before = math.hypot(robot_goal[0] - pos[0, 0], robot_goal[1] - pos[0, 1])
-    after = math.hypot(robot_goal[0] - new_pos[0, 0], robot_goal[1] - new_pos[0, 1])
-    return before, after
+
+
+@_jit
+def closest_approaches(pos, vel, radius, dt, agent, others, out):
+    """``out[k]``: closest surface distance between ``agent`` and agent ``others[k]`` over a step
+    from ``pos`` at velocities ``vel`` (:func:`closest_approach` minus both radii)."""
+    for k in range(others.shape[0]):
+        b = others[k]
+        out[k] = closest_approach(pos[b, 0] - pos[agent, 0], pos[b, 1] - pos[agent, 1],
+                                  vel[b, 0] - vel[agent, 0], vel[b, 1] - vel[agent, 1], dt) \
+            - radius[agent] - radius[b]
+
+
+@_jit
+def goal_distances(before, after, robot_goal, human_goals, h_goal_before, h_goal_after):
+    """Each human's distance to its goal at the positions ``before`` and ``after`` a step
+    (``(n + 1, 2)``, robot first) into ``h_goal_before/after``; returns the robot's, before and
+    after."""
+    for i in range(human_goals.shape[0]):
+        a = i + 1
+        h_goal_before[i] = math.hypot(human_goals[i, 0] - before[a, 0],
+                                      human_goals[i, 1] - before[a, 1])
+        h_goal_after[i] = math.hypot(human_goals[i, 0] - after[a, 0],
+                                     human_goals[i, 1] - after[a, 1])
+    return (math.hypot(robot_goal[0] - before[0, 0], robot_goal[1] - before[0, 1]),
+            math.hypot(robot_goal[0] - after[0, 0], robot_goal[1] - after[0, 1]))
 
 
 @_jit
 def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pref, robot_v_pref,
             robot_visible, robot_obs, human_obs):
-    """Fill the robot observation ``(9 + 5n,)`` and the human observations ``(n, 8 + 7n)``."""
+    """Fill the robot observation ``(ROBOT_DIM + HUMAN_DIM·n,)`` and the human observations
+    ``(n, SELF_DIM + NEIGHBOR_DIM·n)`` (columns of :mod:`crowdnav_mz.spaces`)."""
     n = pos.shape[0] - 1
     gx = robot_goal[0] - pos[0, 0]
     gy = robot_goal[1] - pos[0, 1]
     rot = math.atan2(gy, gx)
     c = math.cos(rot)
     s = math.sin(rot)
-    robot_obs[0] = 0.0
-    robot_obs[1] = 0.0
-    robot_obs[2] = vel[0, 0] * c + vel[0, 1] * s
-    robot_obs[3] = -vel[0, 0] * s + vel[0, 1] * c
-    robot_obs[4] = radius[0]
-    robot_obs[5] = math.sqrt(gx * gx + gy * gy)
-    robot_obs[6] = 0.0
-    robot_obs[7] = robot_v_pref
+    robot_obs[R_PX] = 0.0
+    robot_obs[R_PY] = 0.0
+    robot_obs[R_VX] = vel[0, 0] * c + vel[0, 1] * s
+    robot_obs[R_VY] = -vel[0, 0] * s + vel[0, 1] * c
+    robot_obs[R_RADIUS] = radius[0]
+    robot_obs[R_GOAL_DIST] = math.sqrt(gx * gx + gy * gy)
+    robot_obs[R_GOAL_HEADING] = 0.0
+    robot_obs[R_V_PREF] = robot_v_pref
     th = robot_heading - rot
-    robot_obs[8] = (th + math.pi) % (2.0 * math.pi) - math.pi
+    robot_obs[R_HEADING] = (th + math.pi) % (2.0 * math.pi) - math.pi
     for i in range(n):
         a = i + 1
         rx = pos[a, 0] - pos[0, 0]
         ry = pos[a, 1] - pos[0, 1]
-        o = 9 + 5 * i
-        robot_obs[o] = rx * c + ry * s
-        robot_obs[o + 1] = -rx * s + ry * c
-        robot_obs[o + 2] = vel[a, 0] * c + vel[a, 1] * s
-        robot_obs[o + 3] = -vel[a, 0] * s + vel[a, 1] * c
-        robot_obs[o + 4] = radius[a] + radius[0]
+        o = ROBOT_DIM + HUMAN_DIM * i
+        robot_obs[o + H_PX] = rx * c + ry * s
+        robot_obs[o + H_PY] = -rx * s + ry * c
+        robot_obs[o + H_VX] = vel[a, 0] * c + vel[a, 1] * s
+        robot_obs[o + H_VY] = -vel[a, 0] * s + vel[a, 1] * c
+        robot_obs[o + H_RADIUS_SUM] = radius[a] + radius[0]
 
     dist = np.empty(n + 1)
     order = np.empty(n + 1, dtype=np.int64)
@@ -125,14 +161,14 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
         a = i + 1
         row = human_obs[i]
         row[:] = 0.0
-        row[0] = pos[a, 0]
-        row[1] = pos[a, 1]
-        row[2] = vel[a, 0]
-        row[3] = vel[a, 1]
-        row[4] = radius[a]
-        row[5] = human_goals[i, 0]
-        row[6] = human_goals[i, 1]
-        row[7] = human_v_pref[i]
+        row[PX] = pos[a, 0]
+        row[PY] = pos[a, 1]
+        row[VX] = vel[a, 0]
+        row[VY] = vel[a, 1]
+        row[RADIUS] = radius[a]
+        row[GX] = human_goals[i, 0]
+        row[GY] = human_goals[i, 1]
+        row[V_PREF] = human_v_pref[i]
         # Candidates sorted by centre distance (insertion sort; ties keep index order).
         m = 0
         for b in range(n + 1):
@@ -149,14 +185,14 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
             m += 1
         for k in range(m):
             b = order[k]
-            o = 8 + 7 * k
-            row[o] = pos[b, 0] - pos[a, 0]
-            row[o + 1] = pos[b, 1] - pos[a, 1]
-            row[o + 2] = vel[b, 0]
-            row[o + 3] = vel[b, 1]
-            row[o + 4] = radius[b]
-            row[o + 5] = 1.0 if b == 0 else 0.0
-            row[o + 6] = 1.0
+            o = SELF_DIM + NEIGHBOR_DIM * k
+            row[o + N_DX] = pos[b, 0] - pos[a, 0]
+            row[o + N_DY] = pos[b, 1] - pos[a, 1]
+            row[o + N_VX] = vel[b, 0]
+            row[o + N_VY] = vel[b, 1]
+            row[o + N_RADIUS] = radius[b]
+            row[o + N_IS_ROBOT] = 1.0 if b == 0 else 0.0
+            row[o + N_MASK] = 1.0
 
 
 @_jit

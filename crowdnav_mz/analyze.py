@@ -14,7 +14,8 @@ Printed (and written with ``--json``): Pearson's r with a 95 % Fisher-z interval
 ``scipy.stats.pearsonr`` computes them), Spearman's ρ (``scipy.stats.spearmanr``: Pearson on
 average ranks) with a Fisher-z interval using the Bonett–Wright standard error
 ``√((1 + ρ²/2)/(n − 3))``, and for both a 95 % bootstrap interval that resamples whole episodes
-(steps of one episode are not independent, so the Fisher intervals are optimistic). ``--out``
+(``scipy.stats.bootstrap``; steps of one episode are not independent, so the Fisher intervals
+are optimistic). ``--out``
 writes a scatter plot (PNG) with the states of smallest, median and largest radius marked and
 labelled (episode seed, time).
 """
@@ -28,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
+from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 
 
 def rankdata(x: np.ndarray) -> np.ndarray:
@@ -83,7 +84,10 @@ def fisher_interval(r: float, n: int, se: float | None = None) -> tuple[float, f
 
 def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
                  n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """Pearson and Spearman with Fisher-z and (with ``groups``) group-bootstrap intervals."""
+    """Pearson and Spearman with Fisher-z and (with ``groups``) group-bootstrap intervals: the
+    95 % percentile interval (``scipy.stats.bootstrap``) of the correlations of ``n_boot``
+    resamples of the groups, each resample's steps pooled. It is NaN for a single group, or when
+    ``x`` or ``y`` is constant in a resample (it has no correlation)."""
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     n = len(x)
     r, rho = pearson(x, y), spearman(x, y)
@@ -94,45 +98,37 @@ def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
                                               if n > 3 and math.isfinite(rho) else None)),
     }
     if groups is not None:
-        groups = np.asarray(groups)
-        ids = np.unique(groups)
-        members = [np.flatnonzero(groups == g) for g in ids]
-        rng = np.random.default_rng(seed)
-        boot_r, boot_rho = [], []
-        for _ in range(n_boot):
-            idx = np.concatenate([members[k] for k in rng.integers(len(ids), size=len(ids))])
-            boot_r.append(pearson(x[idx], y[idx]))
-            boot_rho.append(spearman(x[idx], y[idx]))
+        import warnings
+
+        from scipy.stats import DegenerateDataWarning, bootstrap
+
+        ids, group_of = np.unique(np.asarray(groups), return_inverse=True)
+        members = [np.flatnonzero(group_of == k) for k in range(len(ids))]
+
+        def pooled(drawn: np.ndarray) -> np.ndarray:    # the steps of the drawn groups, pooled
+            idx = np.concatenate([members[k] for k in drawn])
+            return np.array([pearson(x[idx], y[idx]), spearman(x[idx], y[idx])])
+
+        low = high = (math.nan, math.nan)                # one group: nothing to resample
+        if len(ids) > 1:
+            # Resamples of the groups (with replacement, as many as there are), percentile
+            # interval; a NaN interval is in the result (scipy's warning of it speaks of BCa).
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DegenerateDataWarning)
+                ci = bootstrap((np.arange(len(ids)),), pooled, n_resamples=n_boot,
+                               vectorized=False, method="percentile",
+                               rng=np.random.default_rng(seed)).confidence_interval
+            low, high = ci.low, ci.high
         out["groups"] = len(ids)
-        out["pearson_bootstrap_ci95"] = [float(np.nanpercentile(boot_r, 2.5)),
-                                         float(np.nanpercentile(boot_r, 97.5))]
-        out["spearman_bootstrap_ci95"] = [float(np.nanpercentile(boot_rho, 2.5)),
-                                          float(np.nanpercentile(boot_rho, 97.5))]
+        out["pearson_bootstrap_ci95"] = [float(low[0]), float(high[0])]
+        out["spearman_bootstrap_ci95"] = [float(low[1]), float(high[1])]
     return out
-
-
-def radius_and_attention(q, obs: np.ndarray) -> tuple[float, np.ndarray]:
-    """For one robot observation: the radius of the head's embedding (geodesic ``d(0, z)`` for
-    the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
-    attention layer ``(1 + n,)`` (entry 0: itself)."""
-    import torch
-
-    from crowdnav_mz.agents import hyperbolic as hyp
-    from crowdnav_mz.agents.networks import HyperPlannerHead
-
-    with torch.no_grad():
-        z = q.head.embed(q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32)))
-        att = q.encoder.last_attention[0].numpy().copy()
-        if isinstance(q.head, HyperPlannerHead):
-            radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
-        else:
-            radius = float(torch.linalg.vector_norm(z[0]))
-    return radius, att
 
 
 def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
                    first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
     """Per step of each episode: ``radius``, ``attention_to_others``, ``seed``, ``time_s``."""
+    from crowdnav_mz.agents.networks import radius_and_attention
     from crowdnav_mz.wrappers import RobotEnv
 
     q = robot.learner.q
@@ -161,45 +157,39 @@ def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episode
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
+def scatter_figure(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], title: str):
+    """A :class:`matplotlib.figure.Figure` of ``y`` (the embedding's radius) against ``x`` (the
+    attention to others), one dot per step, the points ``labels`` names (``(index, text)``)
+    ringed and labelled; ``title`` is the second line of the figure's title. 640 × 480 pixels."""
+    from matplotlib.figure import Figure
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    fig = Figure(figsize=(6.4, 4.8), dpi=100, layout="constrained")
+    ax = fig.subplots()
+    ax.scatter(x, y, s=5, color="tab:blue", alpha=0.5, linewidths=0)
+    ax.set_xlabel("attention to others")
+    ax.set_ylabel("hyperbolic radius")
+    ax.set_title(f"hyperbolic radius against attention to others\n{title}", fontsize=10)
+    ax.grid(True, color="0.9")
+    ax.set_axisbelow(True)
+    x_mid, y_mid = np.mean(ax.get_xlim()), np.mean(ax.get_ylim())
+    for i, text in labels:
+        ax.scatter(x[i], y[i], s=80, facecolors="none", edgecolors="tab:red", linewidths=1.5)
+        right, top = x[i] > x_mid, y[i] > y_mid       # the label goes toward the middle
+        ax.annotate(text, (x[i], y[i]), xytext=(-8 if right else 8, -8 if top else 8),
+                    textcoords="offset points", ha="right" if right else "left",
+                    va="top" if top else "bottom", color="tab:red", fontsize=8,
+                    bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none",
+                          "alpha": 0.8})
+    return fig
+
+
 def scatter_png(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], path: str,
                 title: str) -> None:
-    """A scatter plot of ``y`` (radius) against ``x`` (attention to others); ``labels`` marks
-    points ``(index, text)``."""
-    from PIL import Image, ImageDraw
+    """:func:`scatter_figure` written as a PNG to ``path`` (atomically)."""
+    from crowdnav_mz.files import write_png
 
-    from crowdnav_mz.plot import write_png
-    from crowdnav_mz.rendering import _font
-
-    W, H, L, R, T, B = 640, 480, 70, 20, 36, 50
-    img = Image.new("RGB", (W, H), (255, 255, 255))
-    d = ImageDraw.Draw(img)
-    font = _font(12)
-    x_lo, x_hi = float(np.min(x)), float(np.max(x))
-    y_lo, y_hi = float(np.min(y)), float(np.max(y))
-    x_hi = x_hi if x_hi > x_lo else x_lo + 1.0
-    y_hi = y_hi if y_hi > y_lo else y_lo + 1.0
-
-    def px(a, b):
-        return (L + (a - x_lo) / (x_hi - x_lo) * (W - L - R), H - B - (b - y_lo) / (y_hi - y_lo) * (H - T - B))
-
-    d.rectangle([L, T, W - R, H - B], outline=(0, 0, 0))
-    d.text((L, 10), f"hyperbolic radius (y) against attention to others (x): {title}",
-           fill=(0, 0, 0), font=font)
-    d.text((W // 2 - 70, H - 22), "attention to others", fill=(0, 0, 0), font=font)
-    for v in np.linspace(x_lo, x_hi, 5):
-        X, _ = px(v, y_lo)
-        d.text((X - 12, H - B + 6), f"{v:.2f}", fill=(0, 0, 0), font=font)
-    for v in np.linspace(y_lo, y_hi, 5):
-        _, Y = px(x_lo, v)
-        d.text((8, Y - 7), f"{v:.3g}", fill=(0, 0, 0), font=font)
-    for a, b in zip(x, y):
-        X, Y = px(a, b)
-        d.ellipse([X - 1.5, Y - 1.5, X + 1.5, Y + 1.5], fill=(31, 119, 180))
-    for i, text in labels:
-        X, Y = px(x[i], y[i])
-        d.ellipse([X - 5, Y - 5, X + 5, Y + 5], outline=(214, 39, 40), width=2)
-        d.text((X + 8, Y - 6), text, fill=(214, 39, 40), font=font)
-    write_png(np.asarray(img), path)
+    write_png(scatter_figure(x, y, labels, title), path)
 
 
 GOAL_BANDS_M = (0.6, 1.5, 4.0)
@@ -216,6 +206,7 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
     from crowdnav_mz.agents.d3qn import D3QNLearner, ReplayBuffer, TrainConfig
     from crowdnav_mz.agents.networks import ModelConfig
     from crowdnav_mz.scenario import load_scenario
+    from crowdnav_mz.spaces import R_GOAL_DIST
 
     if batches < 1:
         raise ValueError(f"batches must be >= 1, got {batches}")
@@ -235,7 +226,7 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
     for _ in range(batches):
         batch = buffer.sample(rng, min(tc.batch_size, buffer.size))
         r, s_ = learner.intrinsic_rewards(batch)
-        real.append(r.numpy()), sim.append(s_.numpy()), dist.append(batch["obs"][:, 5].numpy())
+        real.append(r.numpy()), sim.append(s_.numpy()), dist.append(batch["obs"][:, R_GOAL_DIST].numpy())
     real_a, sim_a, d = np.concatenate(real), np.concatenate(sim), np.concatenate(dist)
     scale = learner.intrinsic_scale()
     all_mean = float(np.concatenate([real_a, sim_a]).mean())
@@ -284,16 +275,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _radius_main(a: argparse.Namespace) -> int:
-    import torch
-
-    from crowdnav_mz.agents.d3qn import D3QNRobot
+    from crowdnav_mz.agents.checkpoint import load_robot
 
     if a.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {a.first_seed}")
-    torch.set_num_threads(1)
-    robot = D3QNRobot.from_checkpoint(a.checkpoint)
+    robot = load_robot(a.checkpoint, threads=1)
     data = radius_samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
     stats = correlations(data["attention_to_others"], data["radius"], data["seed"])
     stats.update(checkpoint=a.checkpoint, scenario=a.scenario, episodes=a.episodes)
@@ -312,7 +300,7 @@ def _radius_main(a: argparse.Namespace) -> int:
                     f"r = {stats['pearson']:.2f}, rho = {stats['spearman']:.2f} ({stats['n']} steps)")
         print(f"wrote {a.out}", file=sys.stderr)
     if a.json:
-        from crowdnav_mz.evaluate import write_json_atomic
+        from crowdnav_mz.files import write_json_atomic
 
         write_json_atomic(a.json, {**stats, "samples": {k: v.tolist() for k, v in data.items()}})
     return 0
@@ -337,7 +325,7 @@ def _bonus_main(a: argparse.Namespace) -> int:
         print(f"{r['from_m']:>8.1f} – {hi:<7} {r['real_n']:>7d} {f(r['real_mean'], 7)}"
               f" {f(r['simulated_mean'], 7)} {f(r['real_in_targets'], 16, '+')} {f(r['simulated_in_targets'], 15, '+')}")
     if a.json:
-        from crowdnav_mz.evaluate import write_json_atomic
+        from crowdnav_mz.files import write_json_atomic
 
         write_json_atomic(a.json, t)
     return 0

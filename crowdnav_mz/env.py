@@ -38,27 +38,45 @@ agent and the value.
 
 Observation Space
 -----------------
+Every column has a name in :mod:`crowdnav_mz.spaces` (the second column of the tables).
+
 ``robot_0``: ``Box(−inf, inf, (9 + 5n,), float32)``, the rotated joint state of SG-D3QN, in a
 robot-centred frame whose x axis points from the robot to its goal:
 
-=========  ===========================================================
-index      meaning
-=========  ===========================================================
-0, 1       robot position in its own frame (always 0, 0)
-2, 3       robot velocity (rotated)
-4          robot radius
-5          distance to the goal
-6          goal heading in the frame (always 0)
-7          robot preferred speed
-8          robot heading relative to the goal direction, wrapped to [−π, π)
-9 + 5i …   human ``i``: position relative to the robot (2, rotated), velocity (2, rotated),
-           radius + robot radius
-=========  ===========================================================
+==============  ====================  ==========================================================
+column          name                  meaning
+==============  ====================  ==========================================================
+0, 1            R_PX, R_PY            robot position in its own frame (always 0, 0)
+2, 3            R_VX, R_VY            robot velocity (rotated)
+4               R_RADIUS              robot radius
+5               R_GOAL_DIST           distance to the goal
+6               R_GOAL_HEADING        goal heading in the frame (always 0)
+7               R_V_PREF              robot preferred speed
+8               R_HEADING             robot heading relative to the goal direction, in [−π, π)
+9 + 5i + 0, 1   H_PX, H_PY            human ``i``: position relative to the robot (rotated)
+9 + 5i + 2, 3   H_VX, H_VY            human ``i``: velocity (rotated)
+9 + 5i + 4      H_RADIUS_SUM          human ``i``: its radius + the robot's radius
+==============  ====================  ==========================================================
 
-``human_k``: ``Box(−inf, inf, (8 + 7n,), float32)`` in the world frame, the layout of
-:mod:`crowdnav_mz.policies.base`: own state (position, velocity, radius, goal, preferred speed),
-then ``n`` neighbour slots (the other humans and, when visible, the robot) sorted nearest first,
-each ``dx, dy, vx, vy, radius, is_robot, mask``; padding slots are zeros.
+``human_k``: ``Box(−inf, inf, (8 + 7n,), float32)`` in the world frame (the layout every crowd
+model reads, :mod:`crowdnav_mz.policies.base`): own state, then ``n`` neighbour slots (the other
+humans and, when visible, the robot) sorted by centre distance, nearest first; padding slots are
+zeros:
+
+==============  ====================  ==========================================================
+column          name                  meaning
+==============  ====================  ==========================================================
+0, 1            PX, PY                own position
+2, 3            VX, VY                own velocity (the velocity of the last step)
+4               RADIUS                own radius
+5, 6            GX, GY                own goal
+7               V_PREF                own preferred speed
+8 + 7k + 0, 1   N_DX, N_DY            slot ``k``: neighbour position minus own position
+8 + 7k + 2, 3   N_VX, N_VY            slot ``k``: neighbour velocity
+8 + 7k + 4      N_RADIUS              slot ``k``: neighbour radius
+8 + 7k + 5      N_IS_ROBOT            slot ``k``: 1.0 for the robot, 0.0 for a human
+8 + 7k + 6      N_MASK                slot ``k``: 1.0 when it holds an agent, 0.0 for padding
+==============  ====================  ==========================================================
 
 Rewards
 -------
@@ -108,7 +126,30 @@ and scenario overrides as ``table__key=value`` (``robot__kinematics="velocity"``
 
 Version History
 ---------------
-* v0: initial release.
+* v0, initial release: the four obstacle-free scenarios (``simple``, ``complex``,
+  ``complex_square``, ``generalization``), the three robot kinematics, the layouts and rewards
+  above.
+* v0, later changes (the name stays ``crowdnav_mz_v0``: with the same seed, actions and crowd,
+  the four initial scenarios run the same episodes step for step, observations and rewards
+  equal to the bit; what changed adds to the contract or concerns what the initial release did
+  not have):
+
+  - human infos report ``collided``;
+  - randomised humans (``radius_range_m``, ``v_pref_range_mps``): radii and preferred speeds
+    drawn per episode; a human's action box uses its group's largest speed, and any action
+    inside the box is accepted and limited to the drawn ``v_pref``;
+  - scenarios with obstacles (``corridor``, ``doorway``): spawns and new goals keep clear of
+    them; crowd models receive them (``CrowdSpec.walls`` and ``CrowdSpec.obstacles``); a
+    polygon means its real shape everywhere (its edges and its inside: a non-convex polygon no
+    longer fills its convex hull); shapes that are degenerate or self-intersecting, and
+    scenarios that cannot run, are refused when loaded;
+  - ``render()`` before the first ``reset()`` raises ``RuntimeError``; new public members
+    :meth:`~CrowdNavParallelEnv.draw_seed`, :meth:`~CrowdNavParallelEnv.robot_frame`,
+    :attr:`~CrowdNavParallelEnv.human_speed_bounds`, :attr:`~CrowdNavParallelEnv.time_s`,
+    :func:`view_extent`; ``dt`` is read-only (the scenario's time step);
+  - every observation column, width and action count is named in :mod:`crowdnav_mz.spaces`
+    (the tables above give the names); ``CrowdSpec`` lives there, importable from
+    :mod:`crowdnav_mz.policies` as before.
 """
 
 from __future__ import annotations
@@ -122,35 +163,23 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from crowdnav_mz import _kernels as _k
-from crowdnav_mz.policies.base import CrowdSpec, human_obs_dim
 from crowdnav_mz.scenario import Scenario, draw_new_goal, load_scenario, spawn_humans
+from crowdnav_mz.spaces import (HUMAN_DIM, N_ACTIONS, N_ROTATIONS, N_SPEEDS, ROBOT_DIM, CrowdSpec,
+                                holonomic_actions, human_obs_dim, robot_obs_dim,
+                                unicycle_actions)
 from crowdnav_mz.world import World
 
 ROBOT = "robot_0"
 SPLITS = {"train": 0, "val": 1, "test": 2}
 SPEED_TOLERANCE = 1e-5
 """Relative slack on the ±v_pref bounds of velocity actions, for float32 rounding."""
-ROBOT_OBS_DIM = 9
-HUMAN_IN_ROBOT_OBS_DIM = 5
-N_ACTIONS = 81
-N_ROTATIONS = 16
-N_SPEEDS = 5
-
-
-def unicycle_actions(v_pref: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(rotation, speed)`` of each of the 81 heading-relative actions (index 0: stop)."""
-    rot = np.linspace(-np.pi, np.pi, N_ROTATIONS, endpoint=False)
-    speeds = (np.arange(1, N_SPEEDS + 1) / N_SPEEDS) * v_pref
-    return (np.concatenate([[0.0], np.repeat(rot, N_SPEEDS)]),
-            np.concatenate([[0.0], np.tile(speeds, N_ROTATIONS)]))
-
-
-def holonomic_actions(v_pref: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(absolute heading, speed)`` of each of the 81 holonomic actions (index 0: stop)."""
-    headings = np.linspace(0.0, 2 * np.pi, N_ROTATIONS, endpoint=False)
-    speeds = (np.exp((np.arange(N_SPEEDS) + 1) / N_SPEEDS) - 1) / (np.e - 1) * v_pref
-    return (np.concatenate([[0.0], np.repeat(headings, N_SPEEDS)]),
-            np.concatenate([[0.0], np.tile(speeds, N_ROTATIONS)]))
+ROBOT_OBS_DIM, HUMAN_IN_ROBOT_OBS_DIM = ROBOT_DIM, HUMAN_DIM
+"""Older names of :data:`crowdnav_mz.spaces.ROBOT_DIM` and :data:`~crowdnav_mz.spaces.HUMAN_DIM`
+(the action names ``N_ACTIONS``, ``N_ROTATIONS``, ``N_SPEEDS``, ``unicycle_actions`` and
+``holonomic_actions`` are importable from here too)."""
+__all__ = ["CrowdNavParallelEnv", "HUMAN_IN_ROBOT_OBS_DIM", "N_ACTIONS", "N_ROTATIONS", "N_SPEEDS",
+           "ROBOT", "ROBOT_OBS_DIM", "SPEED_TOLERANCE", "SPLITS", "holonomic_actions",
+           "unicycle_actions", "view_extent"]
 
 
 def _wrap(angle: float) -> float:
@@ -176,7 +205,6 @@ class CrowdNavParallelEnv(ParallelEnv):
         self.possible_agents = [ROBOT] + self.human_agents
         self.agents: list[str] = []
         self._agent_set = frozenset(self.possible_agents)
-        self.dt = s.time_step_s
         self.robot_radius = s.robot.radius_m
         self.robot_v_pref = s.robot.v_pref_mps
         self.human_radius = s.human_radii()
@@ -196,7 +224,7 @@ class CrowdNavParallelEnv(ParallelEnv):
             robot_action = spaces.Box(-self.robot_v_pref, self.robot_v_pref, (2,), np.float32)
         else:
             robot_action = spaces.Discrete(N_ACTIONS)
-        self.robot_obs_dim = ROBOT_OBS_DIM + HUMAN_IN_ROBOT_OBS_DIM * n
+        self.robot_obs_dim = robot_obs_dim(n)
         self.human_obs_dim = human_obs_dim(n)
         self._observation_spaces = {ROBOT: spaces.Box(-np.inf, np.inf, (self.robot_obs_dim,), np.float32)}
         self._action_spaces = {ROBOT: robot_action}
@@ -220,11 +248,21 @@ class CrowdNavParallelEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Space:
         return self._action_spaces[self._check_agent(agent)]
 
+    @property
+    def dt(self) -> float:
+        """The time step (s): the scenario's ``time_step_s``, the one the world integrates with."""
+        return self.world.time_step_s
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the episode (s): steps taken times :attr:`dt`."""
+        return self.step_count * self.dt
+
     def crowd_spec(self) -> CrowdSpec:
         """The facts a crowd model needs (passed to ``policy.bind``)."""
         return CrowdSpec(time_step_s=self.dt, n_humans=self.n_humans,
                          n_neighbor_slots=self.n_humans, robot_visible=self.robot_visible,
-                         walls=tuple(map(tuple, self.scenario.wall_segments().tolist())),
+                         walls=tuple(map(tuple, self.world.walls.tolist())),
                          obstacles=tuple(o.vertices for o in self.scenario.obstacles))
 
     @property
@@ -232,6 +270,15 @@ class CrowdNavParallelEnv(ParallelEnv):
         """Each human's action-box bound (m/s) ``(n,)``, fixed when the env is built: the
         largest preferred speed it may draw."""
         return self._human_space_v.copy()
+
+    def robot_frame(self) -> tuple[np.ndarray, float]:
+        """The pose of the robot observation's frame in the world: its origin (the robot's
+        position, ``(2,)``, m) and the angle (rad) of its x axis, from the robot towards its
+        goal. A world point ``q`` has frame coordinates ``R(−angle)·(q − origin)``; velocity
+        actions are turned by ``R(angle)`` into the world."""
+        origin = self.world.position[0].copy()
+        to_goal = self.robot_goal - origin
+        return origin, math.atan2(to_goal[1], to_goal[0])
 
     def draw_seed(self) -> int:
         """A seed drawn from the episode's own generator, for something the episode drives (a
@@ -339,16 +386,14 @@ class CrowdNavParallelEnv(ParallelEnv):
         velocity[0], heading, speed_limited = self._robot_velocity(actions[ROBOT])
         if n:
             velocity[1:] = self._human_velocities(actions)
-        new_pos = np.empty_like(velocity)
-        d_h, h_gap, hg_before, hg_after = (np.empty(n) for _ in range(4))
-        d_goal_before, d_goal_after = _k.advance(
-            w.position, velocity, w.radius, self.dt, self.robot_goal, self.human_goals, new_pos,
-            d_h, h_gap, hg_before, hg_after)
         w.heading[0] = heading
-        w.integrate(velocity)
+        d_h, h_gap = w.step(velocity)
+        hg_before, hg_after = np.empty(n), np.empty(n)
+        d_goal_before, d_goal_after = _k.goal_distances(
+            w.prev_position, w.position, self.robot_goal, self.human_goals, hg_before, hg_after)
         self.step_count += 1
         s, rw = self.scenario, self.scenario.reward
-        t = self.step_count * self.dt
+        t = self.time_s
 
         # Robot: collision (humans first, then obstacles), success, timeout.
         k_min = int(np.argmin(d_h)) if n else -1
@@ -356,7 +401,7 @@ class CrowdNavParallelEnv(ParallelEnv):
         collided_with = None
         if d_min < 0.0:
             collided_with = self.human_agents[k_min]
-        elif w.obstacle_shapes and w.obstacle_contact_during_step(0):
+        elif w.has_obstacles and w.obstacle_contact_during_step(0):
             collided_with = "obstacle"
         if collided_with is not None:
             event, terminal = "collision", rw.collision
@@ -414,8 +459,7 @@ class CrowdNavParallelEnv(ParallelEnv):
         if self.kinematics == "velocity":
             v = _velocity_action(action, ROBOT, self.robot_v_pref)
             # The action is in the observation frame: rotate it into the world.
-            to_goal = self.robot_goal - self.world.position[0]
-            rot = math.atan2(to_goal[1], to_goal[0])
+            _, rot = self.robot_frame()
             c, s_ = math.cos(rot), math.sin(rot)
             v = np.array([v[0] * c - v[1] * s_, v[0] * s_ + v[1] * c])
             speed = math.hypot(v[0], v[1])
@@ -488,7 +532,7 @@ class CrowdNavParallelEnv(ParallelEnv):
             human_goals=np.vstack([self.robot_goal[None], self.human_goals]),
             trails=np.array(self._trail) if len(self._trail) > 1 else None,
             obstacles=w.obstacles, extent_m=view_extent(self.scenario),
-            text=(f"{self.scenario.name}  t = {self.step_count * self.dt:.2f} s",
+            text=(f"{self.scenario.name}  t = {self.time_s:.2f} s",
                   "" if self._last_event == "running" else self._last_event),
         )
         if self.render_mode == "rgb_array":

@@ -1,5 +1,5 @@
 """Replacing a file atomically: the one way the suite writes checkpoints, logs it rewrites,
-results and figures.
+results and figures (:func:`write_json_atomic` for JSON results).
 
 :func:`write_atomically` writes to a temporary file in the target's directory, flushes it to
 disk and renames it over the target, so a reader, or a run killed half-way, only ever sees the
@@ -8,19 +8,21 @@ what any file the process creates gets (mode 0o666 less the umask, applied by th
 temporary file is created) — nothing reads or changes the process-wide umask, which would race
 with other threads creating files. Temporary files are named ``.<name>.<random>.tmp``; one left
 by a killed write is removed when its run resumes
-(:func:`crowdnav_mz.runlog.remove_stale_temporaries`).
+(:func:`crowdnav_mz.runs.remove_stale_temporaries`).
 
 Imports nothing of the project.
 """
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import secrets
 import stat
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 TEMP_SUFFIX = ".tmp"
 
@@ -85,3 +87,24 @@ def first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     line = text[0] if text else type(exc).__name__
     return line if len(line) <= 160 else line[:157] + "..."
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
+    """``data`` as indented JSON, written atomically (:func:`write_atomically`); numpy scalars
+    become plain numbers and anything else json cannot encode its text."""
+    text = json.dumps(data, indent=1, default=_json_default)
+    write_atomically(path, lambda file: file.write(text.encode("utf-8")))
+
+
+def _json_default(x: Any) -> Any:
+    """Numpy scalars and anything else json cannot encode become plain values or text."""
+    if hasattr(x, "item"):
+        return x.item()
+    return str(x)
+
+
+def write_png(fig, path: str | os.PathLike) -> None:
+    """Render a matplotlib figure as a PNG (Agg, the figure's own dpi) and write it atomically."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=fig.dpi)
+    write_atomically(path, lambda file: file.write(buffer.getvalue()))

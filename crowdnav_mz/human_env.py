@@ -17,7 +17,8 @@ raises too.
 
 Observation Space
 -----------------
-``Box(−inf, inf, (8 + 7n,), float32)``: the human observation of :mod:`crowdnav_mz.policies.base`.
+``Box(−inf, inf, (8 + 7n,), float32)``: the human observation of :mod:`crowdnav_mz.env` (its
+columns named in :mod:`crowdnav_mz.spaces`).
 Humans that have left stand at their goal (velocity 0) and still fill other humans' neighbour
 slots.
 
@@ -25,8 +26,9 @@ Rewards
 -------
 The humans' reward of the ParallelEnv: ``progress · (d_goal(t) − d_goal(t+1))``, ``+ success`` on
 the step it reaches its goal, ``+ collision`` on every step it overlaps another human at the step's
-end; here also ``+ collision`` on every step it ends overlapping an obstacle (weights from the
-scenario's ``[reward]`` table).
+end; here also ``+ collision`` on every step it ends overlapping an obstacle (its surface
+distance :meth:`crowdnav_mz.world.World.obstacle_gaps` below 0, the world's end-of-step wall
+contact; weights from the scenario's ``[reward]`` table).
 
 Episode End
 -----------
@@ -70,12 +72,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from crowdnav_mz import _kernels as _k
 from crowdnav_mz.env import ROBOT, SPEED_TOLERANCE, CrowdNavParallelEnv
-from crowdnav_mz.policies.base import CrowdSpec
+from crowdnav_mz.spaces import STOP_ACTION, CrowdSpec
 
 PARKED_ROBOT = (1.0e4, 1.0e4)
 """Where the robot waits, at rest, while the humans train (metres, far from every scene)."""
+_HUMANS = slice(1, None)
+"""The humans' agents in the world (agent 0 is the robot)."""
 
 
 class HumanCrowdEnv(ParallelEnv):
@@ -101,9 +104,6 @@ class HumanCrowdEnv(ParallelEnv):
         self._observation_space = self.env.observation_space(self.possible_agents[0])
         self._active = np.zeros(n, dtype=bool)
         self.step_count = 0
-        self._walls = self.scenario.wall_segments()
-        self._closed = self.scenario.wall_closed()
-        self._wall_gap = np.full(n, np.inf)
 
     def observation_space(self, agent: str) -> spaces.Box:
         self._check_agent(agent)
@@ -126,6 +126,11 @@ class HumanCrowdEnv(ParallelEnv):
     def human_obs_array(self) -> np.ndarray:
         """The current observations of all humans, left ones included, stacked ``(n, 8 + 7n)``."""
         return self.env.human_obs_array
+
+    def index_of(self, agent: str) -> int:
+        """The row of ``agent`` in :attr:`human_obs_array` (``human_k`` → ``k``)."""
+        self._check_agent(agent)
+        return self._index[agent]
 
     def _check_agent(self, agent: str) -> None:
         if agent not in self._index:
@@ -153,7 +158,7 @@ class HumanCrowdEnv(ParallelEnv):
         if missing:
             raise KeyError(f"missing action(s) for: {', '.join(missing)}")
         v_pref = self.env.human_v_pref
-        inner = {ROBOT: 0}
+        inner = {ROBOT: STOP_ACTION}
         for a, i in self._index.items():
             if self._active[i]:
                 inner[a] = _limited_velocity(actions[a], a, self.v_max, float(v_pref[i]))
@@ -161,9 +166,7 @@ class HumanCrowdEnv(ParallelEnv):
                 inner[a] = np.zeros(2)
         obs, rewards, _, truncs, infos = self.env.step(inner)
         self.step_count += 1
-        if len(self._walls):
-            _k.wall_gaps(self.env.world.position[1:], self.env.human_radius, self._walls,
-                         self._closed, self._wall_gap)
+        wall_gap = self.env.world.obstacle_gaps(_HUMANS)
         w_collision = self.scenario.reward.collision
         time_up = truncs[self.possible_agents[0]]  # the inner episode ends only at the time limit
         t = self.step_count * self.env.dt
@@ -171,7 +174,7 @@ class HumanCrowdEnv(ParallelEnv):
         for a in self.agents:
             i = self._index[a]
             arrived = bool(infos[a]["goal_reached"])
-            hit_wall = bool(self._wall_gap[i] < 0.0)
+            hit_wall = bool(wall_gap[i] < 0.0)
             out_obs[a] = obs[a]
             out_rew[a] = rewards[a] + (w_collision if hit_wall else 0.0)
             out_term[a] = arrived
@@ -338,11 +341,11 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
         hit = np.zeros(n, dtype=bool)
         wall = np.zeros(n, dtype=bool)
         while env.agents:
-            idx = [env._index[a] for a in env.agents]
+            idx = [env.index_of(a) for a in env.agents]
             v = np.asarray(policy.act(env.human_obs_array[idx]), dtype=np.float64)
             _, _, term, _, infos = env.step(dict(zip(env.agents, v)))
             for a, info in infos.items():
-                i = env._index[a]
+                i = env.index_of(a)
                 if info["collided"]:
                     hit[i] = True
                     overlaps += 1

@@ -3,7 +3,7 @@
 :data:`PAPER` holds the published rows (Hyp²Nav, IROS 2024, Tables I–III; SPEC section 1): for
 each test scenario the method, its parameter count, navigation time, average return and success
 rate on 1000 test episodes. :func:`paper_tables` re-evaluates the robots this suite ships
-(:mod:`crowdnav_mz.pretrained`) and the ORCA robot on the same number of test episodes of each
+(:mod:`crowdnav_mz.agents.shipped`) and the ORCA robot on the same number of test episodes of each
 scenario (`simple`, `complex`, `complex_square`, and `generalization` — 20 humans — with the
 complex-trained robots) and returns our row beside the paper's. A row whose robot is not shipped
 says so instead of a number; SafeCrowdNav is not part of the suite.
@@ -14,6 +14,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
+
+from crowdnav_mz.agents import shipped
+from crowdnav_mz.agents.checkpoint import load_robot
+from crowdnav_mz.evaluation import evaluate, make_robot
 
 SCENARIO_TITLES = {"complex": "complex, circle crossing (10 humans)",
                    "complex_square": "complex, square crossing (10 humans)",
@@ -49,15 +53,10 @@ PAPER: tuple[PaperRow, ...] = (
 
 
 def _robot(name: str, compile: bool):
-    from crowdnav_mz import pretrained
-    from crowdnav_mz.evaluate import make_robot
-
+    """The ORCA robot for ``"orca"``, else the shipped robot ``name``."""
     if name == "orca":
         return make_robot("orca")
-    robot = pretrained.load(name)
-    if compile:
-        robot.learner.compile()
-    return robot
+    return load_robot(pretrained=name, compile=compile)
 
 
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
@@ -65,15 +64,12 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
     paper's figures (``paper``) and ours (``ours``: the evaluation summary, or ``None`` with a
     ``note``)."""
-    from crowdnav_mz import pretrained
-    from crowdnav_mz.evaluate import evaluate
-
     if scenarios is not None:
         unknown = sorted(set(scenarios) - set(SCENARIO_TITLES))
         if unknown:
             raise ValueError(f"--paper-tables has no scenario {', '.join(unknown)}; its tables are"
                              f" {', '.join(SCENARIO_TITLES)}")
-    shipped = set(pretrained.available())
+    shipped_names = set(shipped.available())
     cache: dict[tuple[str, str], dict[str, Any]] = {}
     out = []
     for row in PAPER:
@@ -86,7 +82,7 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
                                  "ours": None, "note": ""}
         if row.robot is None:
             entry["note"] = "not part of this suite"
-        elif row.robot != "orca" and row.robot not in shipped:
+        elif row.robot != "orca" and row.robot not in shipped_names:
             entry["note"] = f"robot {row.robot!r} not shipped"
         else:
             key = (row.robot, row.scenario)
@@ -95,7 +91,7 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
                 cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
                                       progress=progress, workers=workers)["summary"]
                 if row.robot != "orca":
-                    m = pretrained.manifest(row.robot)
+                    m = shipped.manifest(row.robot)
                     cache[key]["parameters"] = m["parameters"]
                     cache[key]["trained_on"] = m["scenario"]
                     cache[key]["training_wall_clock_s"] = m["wall_clock_s"]

@@ -1,7 +1,7 @@
 """Learning curves from training logs: ``python -m crowdnav_mz.plot RUN_DIR… --out curves.png``.
 
-Reads each run directory's CSV logs and draws one panel per curve, one coloured line per run
-(legend: the directory name), as a PNG (Pillow; no plotting library needed):
+Reads each run directory's CSV logs and draws (matplotlib) one panel per curve, one coloured line
+per run, the runs named by their directory in a legend below the panels:
 
 * robot runs (``python -m crowdnav_mz.train``): validation success rate, validation navigation
   time (s) and validation average return against episodes (``validation.csv``), and the running
@@ -11,6 +11,11 @@ Reads each run directory's CSV logs and draws one panel per curve, one coloured 
 
 ``--x wall`` puts wall-clock minutes on the x axis instead (the ``wall_s`` column). Runs of both
 kinds cannot share a figure. Missing or empty logs raise ``ValueError`` naming the file.
+
+The figures of this package (this one, :mod:`crowdnav_mz.study`'s bar chart,
+:mod:`crowdnav_mz.analyze`'s scatter plot) are :class:`matplotlib.figure.Figure` objects drawn
+without pyplot, so no global backend is chosen; :func:`crowdnav_mz.files.write_png` renders one (Agg) and writes
+it atomically.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
+from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.files import write_png
 
 ROBOT_PANELS = [("validation.csv", "success_rate", "validation success rate"),
                 ("validation.csv", "navigation_time_s", "validation navigation time (s)"),
@@ -34,10 +40,15 @@ CROWD_PANELS = [("validation.csv", "goal_rate", "validation goal rate"),
                 ("validation.csv", "collision_rate", "validation collision rate"),
                 ("validation.csv", "time_to_goal_s", "validation time to goal (s)"),
                 ("train.csv", "goal_rate", "training goal rate")]
-COLORS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14),
-          (23, 190, 207), (140, 86, 75), (227, 119, 194)]
-PANEL_W, PANEL_H = 520, 300
-MARGIN_L, MARGIN_R, MARGIN_T, MARGIN_B = 64, 16, 28, 40
+COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:cyan",
+          "tab:brown", "tab:pink"]
+"""The runs' line colours, in order (matplotlib's named colours)."""
+DPI = 100
+PANEL_SIZE_IN = (5.2, 3.0)
+"""Width and height of one panel (inches; ``DPI`` pixels each)."""
+LEGEND_ROW_IN = 0.25
+MARKERS_UP_TO = 60
+"""A curve of at most this many points marks each point."""
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -94,100 +105,65 @@ def load_curves(runs: Sequence[str | os.PathLike], x: str = "step") -> tuple[str
     return kind, out
 
 
-def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
-    if not math.isfinite(lo) or not math.isfinite(hi):
-        return []
-    if hi <= lo:
-        hi = lo + 1.0
-    raw = (hi - lo) / n
-    mag = 10 ** math.floor(math.log10(raw))
-    step = min((m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw), default=10 * mag)
-    first = math.ceil(lo / step) * step
-    return [first + k * step for k in range(int((hi - first) / step + 1e-9) + 1)]
+def figure(kind: str, runs: list[dict[str, Any]], x: str = "step"):
+    """The learning curves of :func:`load_curves`' runs as a :class:`matplotlib.figure.Figure`.
 
-
-def _label(v: float) -> str:
-    return f"{v:.0f}" if abs(v) >= 100 or float(v).is_integer() else f"{v:.3g}"
-
-
-def panel_box(index: int, columns: int = 2) -> tuple[int, int, int, int]:
-    """Pixel box ``(left, top, right, bottom)`` of panel ``index``'s plotting area."""
-    col, row = index % columns, index // columns
-    x0, y0 = col * PANEL_W, row * PANEL_H
-    return (x0 + MARGIN_L, y0 + MARGIN_T, x0 + PANEL_W - MARGIN_R, y0 + PANEL_H - MARGIN_B)
-
-
-def draw(kind: str, runs: list[dict[str, Any]], x: str = "step") -> np.ndarray:
-    """The figure as an RGB array ``(H, W, 3)``: two columns of panels, a legend below."""
-    from PIL import Image, ImageDraw
-
-    from crowdnav_mz.rendering import _font
+    Two columns of panels, one per curve (its title above it), each run a line of its colour
+    (:data:`COLORS`; the points marked when there are at most ``MARKERS_UP_TO``) through its
+    finite values against episodes, updates or wall-clock minutes; rates on a 0–1 axis. The
+    legend below the panels names every run. ``DPI`` pixels per inch,
+    ``PANEL_SIZE_IN`` a panel."""
+    from matplotlib.figure import Figure
 
     n_panels = len(runs[0]["panels"])
     rows = (n_panels + 1) // 2
-    legend_h = 18 * len(runs) + 12
-    img = Image.new("RGB", (2 * PANEL_W, rows * PANEL_H + legend_h), (255, 255, 255))
-    d = ImageDraw.Draw(img)
-    font = _font(12)
+    legend_cols = min(len(runs), 3)
+    legend_rows = -(-len(runs) // legend_cols)
+    width, height = PANEL_SIZE_IN
+    fig = Figure(figsize=(2 * width, rows * height + legend_rows * LEGEND_ROW_IN + 0.2), dpi=DPI,
+                 layout="constrained")
+    axes = fig.subplots(rows, 2, squeeze=False).ravel()
     xlabel = ("episode" if kind == "robot" else "update") if x == "step" else "wall-clock (min)"
-    for k in range(n_panels):
-        left, top, right, bottom = panel_box(k)
-        title = runs[0]["panels"][k][0]
-        xs_all = np.concatenate([r["panels"][k][1] for r in runs])
-        ys_all = np.concatenate([r["panels"][k][2] for r in runs])
-        ok = np.isfinite(xs_all) & np.isfinite(ys_all)
-        d.text((left, top - 20), title, fill=(0, 0, 0), font=font)
-        d.rectangle([left, top, right, bottom], outline=(0, 0, 0))
-        d.text(((left + right) // 2 - 30, bottom + 22), xlabel, fill=(60, 60, 60), font=font)
-        if not ok.any():
-            d.text((left + 10, top + 10), "no finite values", fill=(120, 120, 120), font=font)
+    lines = []
+    for k, ax in enumerate(axes):
+        if k >= n_panels:
+            ax.set_axis_off()
             continue
-        x_lo, x_hi = float(xs_all[ok].min()), float(xs_all[ok].max())
-        y_lo, y_hi = float(ys_all[ok].min()), float(ys_all[ok].max())
+        title = runs[0]["panels"][k][0]
+        ax.set_title(title, loc="left", fontsize=10)
+        ax.set_xlabel(xlabel)
+        ax.grid(True, color="0.9")
         if "rate" in title:
-            y_lo, y_hi = min(y_lo, 0.0), max(y_hi, 1.0)
-        if x_hi <= x_lo:
-            x_hi = x_lo + 1.0
-        if y_hi <= y_lo:
-            y_lo, y_hi = y_lo - 0.5, y_hi + 0.5
-
-        def px(xv, yv):
-            return (left + (xv - x_lo) / (x_hi - x_lo) * (right - left),
-                    bottom - (yv - y_lo) / (y_hi - y_lo) * (bottom - top))
-
-        for t in _ticks(x_lo, x_hi):
-            X, _ = px(t, y_lo)
-            d.line([X, bottom, X, bottom + 4], fill=(0, 0, 0))
-            d.text((X - 10, bottom + 6), _label(t), fill=(0, 0, 0), font=font)
-        for t in _ticks(y_lo, y_hi):
-            _, Y = px(x_lo, t)
-            d.line([left - 4, Y, left, Y], fill=(0, 0, 0))
-            d.line([left + 1, Y, right - 1, Y], fill=(232, 232, 232))
-            d.text((left - 58, Y - 7), _label(t).rjust(7), fill=(0, 0, 0), font=font)
+            ax.set_ylim(-0.03, 1.03)
+        drawn = False
         for i, r in enumerate(runs):
             _, xs, ys = r["panels"][k]
             good = np.isfinite(xs) & np.isfinite(ys)
-            pts = [px(a, b) for a, b in zip(xs[good], ys[good])]
-            color = COLORS[i % len(COLORS)]
-            if len(pts) > 1:
-                d.line(pts, fill=color, width=2)
-            for X, Y in pts if len(pts) <= 60 else []:
-                d.ellipse([X - 2, Y - 2, X + 2, Y + 2], fill=color)
-    y0 = rows * PANEL_H + 6
-    for i, r in enumerate(runs):
-        color = COLORS[i % len(COLORS)]
-        d.line([MARGIN_L, y0 + 18 * i + 7, MARGIN_L + 24, y0 + 18 * i + 7], fill=color, width=3)
-        d.text((MARGIN_L + 32, y0 + 18 * i), r["name"], fill=(0, 0, 0), font=font)
-    return np.asarray(img)
+            (line,) = ax.plot(xs[good], ys[good], color=COLORS[i % len(COLORS)], linewidth=1.3,
+                              marker="o" if good.sum() <= MARKERS_UP_TO else None, markersize=3,
+                              label=r["name"])
+            drawn |= bool(good.any())
+            if k == 0:
+                lines.append(line)
+        if not drawn:
+            ax.text(0.5, 0.5, "no finite values", transform=ax.transAxes, ha="center",
+                    va="center", color="0.45")
+    fig.legend(handles=lines, loc="outside lower center", ncols=legend_cols, frameon=False)
+    return fig
 
 
-def write_png(image: np.ndarray, path: str | os.PathLike) -> None:
-    """Write atomically (:func:`crowdnav_mz.files.write_atomically`)."""
-    from PIL import Image
+def draw(kind: str, runs: list[dict[str, Any]], x: str = "step") -> np.ndarray:
+    """:func:`figure`, rendered: an RGB array ``(H, W, 3)``."""
+    return rgb(figure(kind, runs, x))
 
-    from crowdnav_mz.files import write_atomically
 
-    write_atomically(path, lambda file: Image.fromarray(image).save(file, format="PNG"))
+def rgb(fig) -> np.ndarray:
+    """A matplotlib figure rendered by Agg, as an RGB array ``(H, W, 3)``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         kind, runs = load_curves(a.runs, a.x)
-        write_png(draw(kind, runs, a.x), a.out)
+        write_png(figure(kind, runs, a.x), a.out)
     except USER_ERRORS as exc:
         fail(p, exc)
     print(f"wrote {a.out} ({kind} runs: {', '.join(r['name'] for r in runs)})", file=sys.stderr)

@@ -5,8 +5,11 @@ Each shipped robot is a small checkpoint in ``crowdnav_mz/agents/pretrained/`` (
 its Q network and state predictor only) with a **manifest** inside: agent, embedding size,
 curiosity, training scenario, crowd, episodes, seed, the training recipe's options, the
 wall-clock of training up to the shipped checkpoint, the parameter count of the whole model as
-trained (curiosity included — the paper's count), validation metrics and the commits that
-trained it (one per resumed stretch of the run). ``manifest(name)`` reads it; ``available()`` lists the names.
+trained (curiosity included — the paper's count), validation metrics, the commits that trained
+it (one per resumed stretch of the run) and the shortest command that trains the run
+(:func:`crowdnav_mz.robot_training.command_line`). ``manifest(name)`` reads it; ``available()``
+lists the names; ``load(name)`` loads the robot (:mod:`crowdnav_mz.agents.shipped`,
+:func:`crowdnav_mz.agents.checkpoint.load_robot`).
 
 Export a training run's best checkpoint as a shipped robot (run from a checkout)::
 
@@ -21,54 +24,25 @@ import csv
 import json
 import sys
 from pathlib import Path
-from typing import Any
 
-from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
+from crowdnav_mz.agents import shipped
+from crowdnav_mz.agents.checkpoint import load_robot
+from crowdnav_mz.agents.shipped import available, manifest, path
+from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.datafiles import FORMAT, load_data, save_torch_atomic
+from crowdnav_mz.robot_training import LEGACY_OPTIONS, command_line, saved_options
 
+__all__ = ["available", "export", "load", "main", "manifest", "path"]
 
-def _data_dir() -> Path:
-    from crowdnav_mz import agents
-
-    return Path(agents.__file__).resolve().parent / "pretrained"
-
-
-def available() -> list[str]:
-    """Names of the shipped robots."""
-    d = _data_dir()
-    return sorted(p.stem for p in d.glob("*.pt")) if d.is_dir() else []
-
-
-def path(name: str) -> Path:
-    """The file of shipped robot ``name``; ``ValueError`` listing the names if there is none."""
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise ValueError(f"pretrained robot name must be a plain name, got {name!r}")
-    p = _data_dir() / f"{name}.pt"
-    if not p.is_file():
-        names = ", ".join(available()) or "none"
-        raise ValueError(f"no pretrained robot {name!r}; shipped: {names}")
-    return p
-
-
-def manifest(name: str) -> dict[str, Any]:
-    """The manifest stored in shipped robot ``name``."""
-    from crowdnav_mz.agents.checkpoint import FORMAT, load_data
-
-    p = path(name)
-    d = load_data(p, FORMAT)
-    try:
-        return dict(d["metrics"]["manifest"])
-    except (KeyError, TypeError):
-        raise ValueError(f"{str(p)!r}: a robot checkpoint without a manifest, not a shipped"
-                         " robot") from None
+RECIPE = ("target_update_episodes", "batches_per_episode", "batch_size", "buffer_size", "lr",
+          "validate_every", "val_episodes", "centre_intrinsic", "intrinsic_cap", "intrinsic_fade",
+          "timeouts")
+"""The options a manifest's ``recipe`` records."""
 
 
 def load(name: str):
-    """Shipped robot ``name`` as a :class:`~crowdnav_mz.agents.d3qn.D3QNRobot`."""
-    from crowdnav_mz.agents.d3qn import D3QNRobot
-
-    robot = D3QNRobot.from_checkpoint(path(name))
-    robot.name = name
-    return robot
+    """Shipped robot ``name`` as a :class:`~crowdnav_mz.agents.d3qn.D3QNRobot` (named ``name``)."""
+    return load_robot(pretrained=name)
 
 
 def _wall_clock_at(run_dir: Path, episode: int) -> tuple[float, int]:
@@ -88,11 +62,8 @@ def _wall_clock_at(run_dir: Path, episode: int) -> tuple[float, int]:
 def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
            out_dir: str | Path | None = None) -> Path:
     """Write ``run_dir/checkpoint`` as shipped robot ``name`` (slim, with a manifest)."""
-    from crowdnav_mz.agents.checkpoint import FORMAT, load_data, save_torch_atomic
-
     run_dir = Path(run_dir)
-    if not name or "/" in name or name.startswith("."):
-        raise ValueError(f"pretrained robot name must be a plain name, got {name!r}")
+    shipped.check_name(name)
     src = run_dir / checkpoint
     if not src.is_file():
         raise FileNotFoundError(f"{src} does not exist")
@@ -102,7 +73,7 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
         config = json.loads(config_path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{str(config_path)!r} is not a run's configuration (not JSON: {exc})") from None
-    opts = config["options"]
+    opts = {**LEGACY_OPTIONS, **config["options"]}
     episode = int(d["episode"])
     with open(run_dir / "validation.csv", newline="") as f:
         validations = [{k: int(v) if k == "episode" else (v == "True" if k == "best" else float(v))
@@ -112,53 +83,22 @@ def export(run_dir: str | Path, name: str, checkpoint: str = "best.pt",
          "curiosity": d["model"]["curiosity"], "curvature": d["model"]["curvature"],
          "scenario": d["scenario"]["name"], "crowd": opts.get("humans") or d["scenario"]["crowd"]["policy"],
          "episodes": episode, "run_episodes": run_episodes, "seed": opts["seed"],
-         "recipe": {k: opts[k] for k in ("target_update_episodes", "batches_per_episode", "batch_size",
-                                         "buffer_size", "lr", "validate_every", "val_episodes",
-                                         ) if k in opts}
-                   | {"centre_intrinsic": bool(opts.get("centre_intrinsic", False)),
-                      "intrinsic_cap": opts.get("intrinsic_cap"),
-                      "intrinsic_fade": opts.get("intrinsic_fade"),
-                      "timeouts": opts.get("timeouts", "truncate")},
+         "recipe": {k: opts[k] for k in RECIPE},
          "wall_clock_s": wall,
          "parameters": int(d["parameters"]["total"]),
          "validation": d["metrics"].get("validation", {}),
          "validation_curve": validations,
          "commits": config.get("commits", [{"commit": "unknown (run predates commit records)",
                                             "from_episode": 0}]),
-         "command": _command(opts, run_dir, run_episodes)}
+         "command": command_line(saved_options(config["options"], episodes=run_episodes,
+                                               out=str(run_dir)))}
     slim = dict(d)
     slim["networks"] = {**d["networks"], "curiosity": None}
     slim["metrics"] = {**d["metrics"], "manifest": m}
-    out = Path(out_dir) if out_dir is not None else _data_dir()
+    out = Path(out_dir) if out_dir is not None else shipped.data_dir()
     target = out / f"{name}.pt"
     save_torch_atomic(slim, target)
     return target
-
-
-def _command(opts: dict[str, Any], run_dir: Path, episodes: int) -> str:
-    parts = ["python -m crowdnav_mz.train", f"--scenario {opts['scenario']}", f"--agent {opts['agent']}"]
-    if opts.get("embedding_dim") is not None:
-        parts.append(f"--embedding-dim {opts['embedding_dim']}")
-    parts.append(f"--curiosity {opts['curiosity']}")
-    if opts.get("humans"):
-        parts.append(f"--humans {opts['humans']}")
-    parts += [f"--episodes {episodes}", f"--seed {opts['seed']}", f"--target-update {opts['target_update_episodes']}",
-              f"--validate-every {opts['validate_every']}"]
-    if not opts.get("centre_intrinsic", False):     # runs from before the option trained raw
-        parts.append("--no-centre-intrinsic")
-    if opts.get("timeouts", "truncate") != "truncate":
-        parts.append(f"--timeouts {opts['timeouts']}")
-    if opts.get("intrinsic_cap") is not None:
-        parts.append(f"--intrinsic-cap {opts['intrinsic_cap']}")
-    from crowdnav_mz.train import Options
-
-    fade = opts.get("intrinsic_fade")
-    if fade is None:                                # the fade is the default since it was measured
-        parts.append("--no-intrinsic-fade")
-    elif tuple(fade) != Options.intrinsic_fade:
-        parts.append(f"--intrinsic-fade {fade[0]} {fade[1]}")
-    parts.append(f"--out {run_dir}")
-    return " ".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:

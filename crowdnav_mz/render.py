@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
+from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 
 TRAIL_STEPS = 8
 LOW, HIGH = np.array([0.82, 0.82, 0.82]), np.array([0.85, 0.1, 0.1])
@@ -41,8 +41,7 @@ def attention_colors(weights: np.ndarray) -> np.ndarray:
 def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: int = 0,
                    split: str = "test") -> dict[str, Any]:
     """Run one episode and keep what the frames need, per step (initial state included)."""
-    from crowdnav_mz.agents.networks import HyperPlannerHead
-    from crowdnav_mz.analyze import radius_and_attention
+    from crowdnav_mz.agents.networks import HyperPlannerHead, radius_and_attention
     from crowdnav_mz.wrappers import RobotEnv
 
     q = robot.learner.q
@@ -59,7 +58,7 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
             radius, att = radius_and_attention(q, obs)
             steps.append({"positions": w.position.copy(), "heading": float(w.heading[0]),
                           "human_goals": env.env.human_goals.copy(), "attention": att,
-                          "radius": radius, "time_s": env.env.step_count * env.env.dt})
+                          "radius": radius, "time_s": env.env.time_s})
             if event != "running":
                 break
             obs, _, term, trunc, info = env.step(robot.act(obs))
@@ -137,13 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     if not a.fps > 0:
         p.error(f"--fps must be > 0, got {a.fps}")
     try:
-        import torch
-
-        from crowdnav_mz.agents.d3qn import D3QNRobot
+        from crowdnav_mz.agents.checkpoint import load_robot
         from crowdnav_mz.rendering import write_gif
 
-        torch.set_num_threads(1)
-        robot = D3QNRobot.from_checkpoint(a.checkpoint)
+        robot = load_robot(a.checkpoint, threads=1)
         ep = record_episode(robot, a.scenario, a.humans, a.seed)
         images = frames(ep, f"seed {a.seed}")
         if suffix == ".gif":

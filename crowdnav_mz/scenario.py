@@ -3,14 +3,16 @@
 A scenario file (``scenarios/*.toml``, or any path) has these tables; every key is checked, an
 unknown key or an impossible value raises :class:`ScenarioError` naming the key.
 
-``name``, ``description``, ``time_step_s`` (within :data:`TIME_STEP_RANGE_S`, 1 ms to 10 s),
+``name``, ``description``, ``time_step_s`` (within :data:`TIME_STEP_RANGE_S`, 1 ms to 10 s;
+default :data:`crowdnav_mz.spaces.DEFAULT_TIME_STEP_S`; the time step of every component of a run),
 ``time_limit_s`` (at least one step and at most :data:`MAX_EPISODE_STEPS` = 100,000 of them:
 every episode ends)
 
 ``[robot]``  ``radius_m``, ``v_pref_mps``, ``start = [x, y]``, ``goal = [x, y]``,
-``heading_rad``, ``kinematics`` (``"unicycle"``: 81 heading-relative actions; ``"holonomic"``:
-81 absolute-heading actions with exponential speeds; ``"velocity"``: a continuous world-frame
-velocity, as the ORCA robot uses), ``visible`` (do humans see the robot).
+``heading_rad``, ``kinematics`` (``"unicycle"``: the heading-relative discrete actions;
+``"holonomic"``: the absolute-heading discrete actions with exponential speeds, both tabled in
+:mod:`crowdnav_mz.spaces`; ``"velocity"``: a continuous velocity in the robot's observation
+frame, as the ORCA robot uses), ``visible`` (do humans see the robot).
 
 ``[[humans]]`` groups, in order (human indices follow the groups): ``count``, ``spawn``
 (``"circle"``, ``"square"`` or ``"static"``), ``radius_m``, ``v_pref_mps`` and the spawn rule's
@@ -71,6 +73,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S
 
 KINEMATICS = ("unicycle", "holonomic", "velocity")
 SPAWN_RULES = ("circle", "square", "static")  # codes 0, 1, 2 of _kernels.spawn
@@ -172,7 +176,7 @@ class Obstacle:
 class Scenario:
     name: str
     description: str = ""
-    time_step_s: float = 0.25
+    time_step_s: float = DEFAULT_TIME_STEP_S
     time_limit_s: float = 30.0
     robot: RobotSpec = field(default_factory=RobotSpec)
     humans: tuple[HumanGroup, ...] = ()
@@ -510,7 +514,7 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ScenarioError(f"description must be a string, got {description!r}")
-    dt = _number(data.get("time_step_s", 0.25), "time_step_s", positive=True)
+    dt = _number(data.get("time_step_s", DEFAULT_TIME_STEP_S), "time_step_s", positive=True)
     lo, hi = TIME_STEP_RANGE_S
     if not lo <= dt <= hi:
         raise ScenarioError(f"time_step_s must be between {lo:g} and {hi:g} s"

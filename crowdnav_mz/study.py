@@ -19,31 +19,31 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crowdnav_mz.runlog import CommandParser, USER_ERRORS, fail
+from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 
-GEOMETRY_COLORS = {"hyperbolic": (31, 119, 180), "Euclidean": (214, 39, 40)}
+GEOMETRY_COLORS = {"hyperbolic": "tab:blue", "Euclidean": "tab:red"}
+"""Bar colours of the geometries (matplotlib's named colours), in the legend's order."""
 
 
 def load_robot(ref: str):
     """A robot from a run directory, a checkpoint file or a shipped robot's name."""
-    from crowdnav_mz import pretrained
-    from crowdnav_mz.agents.d3qn import D3QNRobot
+    from crowdnav_mz.agents import checkpoint, shipped
 
     p = Path(ref)
     if p.is_dir():
         if not (p / "best.pt").is_file():
             raise ValueError(f"{ref!r}: a run directory without best.pt")
-        robot = D3QNRobot.from_checkpoint(p / "best.pt")
+        robot = checkpoint.load_robot(p / "best.pt")
         robot.name = p.name
         return robot
     if p.is_file():
-        robot = D3QNRobot.from_checkpoint(p)
+        robot = checkpoint.load_robot(p)
         robot.name = p.stem if p.stem not in ("best", "last") else f"{p.parent.name}/{p.stem}"
         return robot
-    if ref in pretrained.available():
-        return pretrained.load(ref)
+    if ref in shipped.available():
+        return checkpoint.load_robot(pretrained=ref)
     raise ValueError(f"{ref!r} is neither a run directory, a checkpoint file nor a shipped robot"
-                     f" ({', '.join(pretrained.available()) or 'none shipped'})")
+                     f" ({', '.join(shipped.available()) or 'none shipped'})")
 
 
 def describe(robot) -> dict[str, Any]:
@@ -60,7 +60,7 @@ def describe(robot) -> dict[str, Any]:
 def embedding_study(refs: Sequence[str], scenario: str = "complex", episodes: int = 1000,
                     first_seed: int = 0, workers: int = 1, progress: bool = True,
                     compile: bool = False) -> list[dict[str, Any]]:
-    from crowdnav_mz.evaluate import evaluate
+    from crowdnav_mz.evaluation import evaluate
 
     if compile and workers > 1:
         raise ValueError("compile and workers > 1 do not combine (a compiled robot stays in its process)")
@@ -101,12 +101,14 @@ def bar_geometry(rows: list[dict[str, Any]]) -> tuple[list[int], list[str]]:
     return sizes, geoms
 
 
-def draw(rows: list[dict[str, Any]]) -> np.ndarray:
-    """Two panels (success %, navigation time) of grouped bars, legend below; RGB ``(H, W, 3)``."""
-    from PIL import Image, ImageDraw
-
-    from crowdnav_mz.plot import MARGIN_L, PANEL_H, PANEL_W, _label, _ticks, panel_box
-    from crowdnav_mz.rendering import _font
+def figure(rows: list[dict[str, Any]]):
+    """The study's bar chart as a :class:`matplotlib.figure.Figure`: two panels, test success
+    rate (%) with its 95 % interval as an error bar, and navigation time (s) of the successful
+    episodes; one group of bars per embedding size E, one bar per geometry in each group
+    (:data:`GEOMETRY_COLORS`, named in the legend below), its value written above it as the
+    table writes it (:func:`format_table`; "n/a" where no episode succeeded). Two rows of one
+    geometry and size are an error."""
+    from matplotlib.figure import Figure
 
     sizes, geoms = bar_geometry(rows)
     by: dict[tuple[int, str], dict[str, Any]] = {}
@@ -116,58 +118,54 @@ def draw(rows: list[dict[str, Any]]) -> np.ndarray:
             raise ValueError(f"{by[key]['name']!r} and {r['name']!r} are both {r['geometry']} with"
                              f" E = {r['embedding_dim']}: one bar each, give one of them")
         by[key] = r
-    img = Image.new("RGB", (2 * PANEL_W, PANEL_H + 40), (255, 255, 255))
-    d = ImageDraw.Draw(img)
-    font = _font(12)
     navs = [r["summary"]["navigation_time_s"] for r in rows]
     nav_hi = max([v for v in navs if math.isfinite(v)], default=1.0)
-    panels = [("test success rate (%)", lambda s: 100 * s["success_rate"], 108.0),
-              ("navigation time (s)", lambda s: s["navigation_time_s"], nav_hi * 1.15)]
-    for k, (title, value, y_hi) in enumerate(panels):
-        left, top, right, bottom = panel_box(k)
-        d.text((left, top - 20), title, fill=(0, 0, 0), font=font)
-        d.rectangle([left, top, right, bottom], outline=(0, 0, 0))
-        d.text(((left + right) // 2 - 40, bottom + 22), "embedding size E", fill=(60, 60, 60), font=font)
-
-        def py(v):
-            return bottom - v / y_hi * (bottom - top)
-
-        for t in _ticks(0.0, y_hi):
-            Y = py(t)
-            d.line([left - 4, Y, left, Y], fill=(0, 0, 0))
-            d.line([left + 1, Y, right - 1, Y], fill=(232, 232, 232))
-            d.text((left - 58, Y - 7), _label(t).rjust(7), fill=(0, 0, 0), font=font)
-        group_w = (right - left) / len(sizes)
-        bar_w = group_w * 0.7 / len(geoms)
-        for gi, e in enumerate(sizes):
-            gx = left + gi * group_w + group_w * 0.15
-            d.text((left + gi * group_w + group_w / 2 - 8, bottom + 6), str(e), fill=(0, 0, 0), font=font)
-            for bi, g in enumerate(geoms):
-                r = by.get((e, g))
-                if r is None:
+    fig = Figure(figsize=(10.4, 3.6), dpi=100, layout="constrained")
+    success_ax, nav_ax = fig.subplots(1, 2)
+    panels = [(success_ax, "test success rate (%), 95 % interval",
+               lambda s: 100 * s["success_rate"], 112.0, "{:.1f}"),
+              (nav_ax, "navigation time (s)", lambda s: s["navigation_time_s"], nav_hi * 1.15,
+               "{:.2f}")]
+    width = 0.8 / len(geoms)
+    handles = []
+    for ax, title, value, y_hi, label in panels:
+        ax.set_title(title, loc="left", fontsize=10)
+        ax.set_xlabel("embedding size E")
+        ax.set_xticks(range(len(sizes)), [str(e) for e in sizes])
+        ax.set_ylim(0.0, y_hi)
+        ax.grid(True, axis="y", color="0.9")
+        ax.set_axisbelow(True)
+        for bi, g in enumerate(geoms):
+            xs, heights, errors, tops = [], [], [], []
+            for gi, e in enumerate(sizes):
+                if (e, g) not in by:
                     continue
-                v = value(r["summary"])
-                x0, x1 = gx + bi * bar_w, gx + (bi + 1) * bar_w - 2
+                s = by[(e, g)]["summary"]
+                x, v = gi + (bi - (len(geoms) - 1) / 2) * width, value(s)
                 if not math.isfinite(v):
-                    d.text((x0, bottom - 16), "n/a", fill=(120, 120, 120), font=font)
+                    ax.annotate("n/a", (x, 0.0), xytext=(0, 2), textcoords="offset points",
+                                ha="center", va="bottom", color="0.45", fontsize=8)
                     continue
-                d.rectangle([x0, py(v), x1, bottom], fill=GEOMETRY_COLORS[g])
-                if k == 0:
-                    lo, hi = r["summary"]["success_ci95"]
-                    xm = (x0 + x1) / 2
-                    d.line([xm, py(100 * lo), xm, py(100 * hi)], fill=(0, 0, 0), width=2)
-                d.text((x0, py(v) - 14), f"{v:.1f}", fill=(0, 0, 0), font=font)
-    y0 = PANEL_H + 10
-    for i, g in enumerate(geoms):
-        x = MARGIN_L + 160 * i
-        d.rectangle([x, y0 + 2, x + 20, y0 + 14], fill=GEOMETRY_COLORS[g])
-        d.text((x + 28, y0), g, fill=(0, 0, 0), font=font)
-    return np.asarray(img)
+                lo, hi = s["success_ci95"]
+                xs.append(x)
+                heights.append(v)
+                errors.append((v - 100 * lo, 100 * hi - v))
+                tops.append(100 * hi if ax is success_ax else v)
+            bars = ax.bar(xs, heights, width * 0.95, color=GEOMETRY_COLORS[g], label=g,
+                          yerr=np.transpose(errors) if ax is success_ax and xs else None,
+                          capsize=3)
+            for x, v, top in zip(xs, heights, tops):
+                ax.annotate(label.format(v), (x, top), xytext=(0, 2), textcoords="offset points",
+                            ha="center", va="bottom", fontsize=8)
+            if ax is success_ax:
+                handles.append(bars)
+    success_ax.set_yticks(range(0, 101, 20))
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(geoms), frameon=False)
+    return fig
 
 
 def main(argv: list[str] | None = None) -> int:
-    from crowdnav_mz.evaluate import write_json_atomic
-    from crowdnav_mz.plot import write_png
+    from crowdnav_mz.files import write_json_atomic, write_png
 
     p = CommandParser(prog="python -m crowdnav_mz.study", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -194,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
                                progress=not a.no_progress, compile=a.compile)
         print(format_table(rows))
-        write_png(draw(rows), a.out)
+        write_png(figure(rows), a.out)
         print(f"wrote {a.out}", file=sys.stderr)
         if a.json:
             write_json_atomic(a.json, {"rows": rows})

@@ -1,25 +1,42 @@
 """The crowd world: a pymunk space holding one circle body per agent and the static obstacles.
 
-State lives in numpy arrays, in one place (:attr:`World.position`, :attr:`World.velocity`,
-:attr:`World.heading`, :attr:`World.radius`; agent 0 is the robot, agents ``1…n`` the humans).
-A step integrates commanded velocities exactly, ``p ← p + v·dt``, as the reference world does
-(agents are kinematic: they move at the velocity they are given; nothing pushes them).
+The world is the sole owner of the agents' state and of the geometry computed from it. State
+lives in numpy arrays, in one place (:attr:`World.position`, :attr:`World.velocity`,
+:attr:`World.heading`, :attr:`World.radius`, and :attr:`World.prev_position`, the positions
+before the last step; agent 0 is the robot, agents ``1…n`` the humans), handed out as arrays.
+
+A step (:meth:`World.step`) integrates the commanded velocities exactly, ``p ← p + v·dt``, as
+the reference world does (agents are kinematic: they move at the velocity they are given;
+nothing pushes them), and measures it in the same compiled pass
+(:func:`crowdnav_mz._kernels.advance`): the robot's closest approach to every human during the
+step and each human's end-of-step gap to the nearest other human. The closest approach under
+linear relative motion has one implementation, :func:`crowdnav_mz._kernels.closest_approach`,
+used by the step and by :meth:`World.closest_approach_to`.
 
 Obstacles are walls (two vertices: one segment) or simple polygons (three or more vertices,
 convex or not), checked by :func:`crowdnav_mz.scenario.obstacle_shape_error`. Each means its
-real shape to every query, the same edges the humans' wall kernels and ORCA use
+real shape to every query, the same edges the crowd models and ORCA use
 (:func:`crowdnav_mz.scenario.obstacle_edges`): in pymunk every edge is a radius-0
 :class:`pymunk.Segment` (never a :class:`pymunk.Poly`, which would fill the convex hull), and
 "inside a polygon" is the exact even-odd test of
 :func:`crowdnav_mz._kernels.signed_wall_distance`, so a circle wholly inside a polygon is in
 contact with it and a circle in a U-shaped polygon's opening is not.
 
-The pymunk :class:`pymunk.Space` mirrors that state for geometric queries — contacts with
-obstacles (swept circles over the step), nearest-obstacle distances and ray casts. Its kinematic
-bodies are synchronised from the arrays lazily, the first time a query needs them after a step,
-so a world without queries (the benchmark crowds have no obstacles) pays nothing for pymunk on
-its hot path. Pymunk would integrate kinematic bodies with the same ``p + v·dt``; the arrays are
-the single source of truth.
+Wall contact has one path for every agent, robot and humans alike:
+
+* :meth:`World.obstacle_gaps` — end-of-step surface distances to the nearest obstacle (the
+  signed centre distance of :func:`~crowdnav_mz._kernels.signed_wall_distance` minus the
+  radius; negative on overlap). The humans' wall contact (an overlap at the end of a step,
+  :mod:`crowdnav_mz.human_env`) is this distance below 0.
+* :meth:`World.obstacle_contact_during_step` — contact at any time during the step: the
+  agent's circle swept from its previous to its current position meets an edge, or it ends
+  overlapping an obstacle (:meth:`World.obstacle_gaps` below 0). The robot's obstacle
+  collision (:mod:`crowdnav_mz.env`) is this.
+
+The pymunk :class:`pymunk.Space` mirrors that state for geometric queries — swept circles over
+the step and ray casts. Its kinematic bodies are synchronised from the arrays lazily, the first
+time a query needs them after a step, so a world without queries (the benchmark crowds have no
+obstacles) pays nothing for pymunk on its hot path. The arrays are the single source of truth.
 
 Units: metres, seconds, radians.
 """
@@ -33,28 +50,11 @@ import pymunk
 
 from crowdnav_mz import _kernels
 from crowdnav_mz.scenario import obstacle_edges, obstacle_shape_error
+from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S
 
 AGENT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
 _OBSTACLES_ONLY = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
-
-
-def closest_approach(p_a: np.ndarray, v_a: np.ndarray, p_b: np.ndarray, v_b: np.ndarray,
-                     dt: float) -> np.ndarray:
-    """Smallest centre distance between agents moving linearly over ``[t, t + dt]``.
-
-    ``p_*`` are positions at ``t``, ``v_*`` constant velocities over the step (broadcasting
-    ``(..., 2)`` arrays). The relative motion ``d(τ) = Δp + Δv·τ`` is closest at
-    ``τ* = clip(−Δp·Δv / |Δv|², 0, dt)`` (``τ* = 0`` when ``Δv = 0``).
-    """
-    dp = p_b - p_a
-    dv = v_b - v_a
-    a = np.einsum("...i,...i->...", dv, dv)
-    b = np.einsum("...i,...i->...", dp, dv)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tau = np.where(a > 0.0, np.clip(-b / np.where(a > 0.0, a, 1.0), 0.0, dt), 0.0)
-    closest = dp + dv * tau[..., None]
-    return np.sqrt(np.einsum("...i,...i->...", closest, closest))
 
 
 class World:
@@ -69,17 +69,17 @@ class World:
         polygon (either orientation, closed implicitly; convex or not). A degenerate or
         self-intersecting one raises :class:`ValueError` naming ``obstacles[k]``.
     time_step_s:
-        The step of :meth:`integrate`.
+        The time step of :meth:`step` (s); the environment passes its scenario's.
     """
 
     def __init__(self, radii: np.ndarray, obstacles: Sequence[Sequence[Sequence[float]]] = (),
-                 time_step_s: float = 0.25) -> None:
+                 time_step_s: float = DEFAULT_TIME_STEP_S) -> None:
         self.radius = np.asarray(radii, dtype=np.float64).copy()
         if self.radius.ndim != 1 or np.any(self.radius <= 0) or not np.all(np.isfinite(self.radius)):
             raise ValueError(f"radii must be a 1-D array of positive numbers, got {radii!r}")
         if not time_step_s > 0:
             raise ValueError(f"time_step_s must be > 0, got {time_step_s!r}")
-        self.time_step_s = float(time_step_s)
+        self._time_step_s = float(time_step_s)
         n = len(self.radius)
         self.position = np.zeros((n, 2))
         self.velocity = np.zeros((n, 2))
@@ -103,7 +103,7 @@ class World:
             problem = obstacle_shape_error(verts.tolist())
             if problem is not None:
                 raise ValueError(f"obstacles[{k}]: {problem}")
-        # Every obstacle edge (k, 4) and the polygon it bounds (k,) (0: a wall).
+        # Every obstacle edge (k, 4) x1, y1, x2, y2 and the polygon it bounds (k,) (0: a wall).
         self.walls, self.wall_polygon = obstacle_edges(self.obstacles)
         self.obstacle_shapes: list[pymunk.Shape] = []
         for x1, y1, x2, y2 in self.walls.tolist():
@@ -127,6 +127,16 @@ class World:
     def n_agents(self) -> int:
         return len(self.radius)
 
+    @property
+    def time_step_s(self) -> float:
+        """The time step of :meth:`step` (s)."""
+        return self._time_step_s
+
+    @property
+    def has_obstacles(self) -> bool:
+        """Whether the world has any obstacle."""
+        return bool(self.obstacle_shapes)
+
     # ----------------------------------------------------------------------------- state
     def set_state(self, position: np.ndarray, velocity: np.ndarray | None = None,
                   heading: np.ndarray | None = None) -> None:
@@ -139,12 +149,34 @@ class World:
             self.heading = np.array(heading, dtype=np.float64).reshape(self.n_agents)
         self._synced = False
 
-    def integrate(self, velocity: np.ndarray) -> None:
-        """Advance one step: ``prev_position ← position``, ``position ← position + v·dt``."""
+    def step(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one step with ``velocity`` ``(n_agents, 2)`` (m/s) held over it, and measure it.
+
+        ``prev_position ← position``, ``position ← position + velocity·dt``, ``velocity`` kept
+        (a copy) as :attr:`velocity`. Returns, for the humans (agents ``1…n``):
+
+        * ``robot_approach`` ``(n,)``: the closest surface distance (m) between the robot and
+          each human during the step, under linear relative motion (negative: they overlapped);
+          :meth:`closest_approach_to` ``(0, slice(1, None))``;
+        * ``human_gap`` ``(n,)``: each human's end-of-step surface distance (m) to the nearest
+          other human (inf with one human).
+
+        Both come from the same compiled pass as the integration
+        (:func:`crowdnav_mz._kernels.advance`).
+        """
+        velocity = np.array(velocity, dtype=np.float64)
+        if velocity.shape != self.position.shape:
+            raise ValueError(f"velocity must have shape {self.position.shape}, got {velocity.shape}")
+        position = np.empty_like(self.position)
+        n = max(self.n_agents - 1, 0)
+        robot_approach, human_gap = np.empty(n), np.empty(n)
+        _kernels.advance(self.position, velocity, self.radius, self._time_step_s, position,
+                         robot_approach, human_gap)
         self.prev_position = self.position
+        self.position = position
         self.velocity = velocity
-        self.position = self.position + velocity * self.time_step_s
         self._synced = False
+        return robot_approach, human_gap
 
     def state(self) -> dict[str, np.ndarray]:
         """A copy of the world state as arrays: positions, velocities, headings, radii."""
@@ -164,39 +196,48 @@ class World:
         self._synced = True
 
     def closest_approach_to(self, agent: int, others: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Closest surface distance (m) between ``agent`` and ``others`` during the last step,
-        under linear relative motion (negative: the circles overlapped)."""
-        idx = np.arange(self.n_agents)[others]
-        centre = closest_approach(self.prev_position[agent], self.velocity[agent],
-                                  self.prev_position[idx], self.velocity[idx], self.time_step_s)
-        return centre - self.radius[agent] - self.radius[idx]
+        """Closest surface distance (m) between ``agent`` and ``others`` (indices or a slice)
+        during the last step, under linear relative motion (negative: the circles overlapped):
+        :func:`crowdnav_mz._kernels.closest_approach`, as :meth:`step` measures it."""
+        idx = np.ascontiguousarray(np.arange(self.n_agents)[others], dtype=np.int64)
+        out = np.empty(len(idx))
+        _kernels.closest_approaches(self.prev_position, self.velocity, self.radius,
+                                    self._time_step_s, int(agent), idx, out)
+        return out
 
-    def obstacle_contact_during_step(self, agent: int) -> bool:
-        """Whether ``agent``'s circle, swept from its previous to its current position, touches
-        an obstacle: the swept circle meets an edge (pymunk segment query with the agent's
-        radius against the edge segments), or the circle ends inside a polygon (a sweep that
-        meets no edge stays wholly inside or wholly outside each polygon)."""
-        if not self.obstacle_shapes:
-            return False
-        a = tuple(self.prev_position[agent])
-        b = tuple(self.position[agent])
-        r = float(self.radius[agent])
-        if self.space.segment_query_first(a, b, r, _OBSTACLES_ONLY) is not None:
-            return True
-        return self.obstacle_distance(agent) < 0.0
+    def obstacle_gaps(self, agents: Sequence[int] | slice = slice(None)) -> np.ndarray:
+        """End-of-step surface distance (m) from each of ``agents``' circles (indices or a slice;
+        default all) to the nearest obstacle: the centre's distance to the nearest edge
+        (negated when the centre is inside a polygon) minus the radius, so negative on overlap;
+        inf without obstacles."""
+        position = self.position[agents]
+        radius = self.radius[agents]
+        out = np.full(len(radius), np.inf)
+        if self.obstacle_shapes:
+            _kernels.wall_gaps(position, radius, self.walls, self.wall_polygon, out)
+        return out
 
-    def obstacle_distance(self, agent: int, max_distance: float = 1e3) -> float:
-        """Surface distance (m) from ``agent``'s circle to the nearest obstacle: the centre's
-        distance to the nearest edge (negated when the centre is inside a polygon) minus the
-        radius, so negative on contact; inf with no obstacle within ``max_distance``. It is
-        :func:`crowdnav_mz._kernels.signed_wall_distance`, the humans' wall distance."""
-        if not self.obstacle_shapes:
-            return float("inf")
-        x, y = self.position[agent].tolist()
-        d = float(_kernels.signed_wall_distance(x, y, self.walls, self.wall_polygon))
-        if d > max_distance:
-            return float("inf")
-        return d - float(self.radius[agent])
+    def obstacle_distance(self, agent: int) -> float:
+        """:meth:`obstacle_gaps` of one agent, as a float."""
+        return float(self.obstacle_gaps([agent])[0])
+
+    def obstacle_contact_during_step(self, agents: int | Sequence[int]) -> bool | np.ndarray:
+        """Whether each of ``agents`` (one index: a bool; a sequence: a bool array) touched an
+        obstacle during the last step: its circle, swept from its previous to its current
+        position, meets an edge (pymunk segment query with the agent's radius against the edge
+        segments), or it ends overlapping an obstacle (:meth:`obstacle_gaps` below 0: a sweep
+        that meets no edge stays wholly inside or wholly outside each polygon)."""
+        single = np.ndim(agents) == 0
+        idx = np.atleast_1d(np.asarray(agents, dtype=np.int64))
+        contact = np.zeros(len(idx), dtype=bool)
+        if self.obstacle_shapes:
+            contact = self.obstacle_gaps(idx) < 0.0
+            for k, a in enumerate(idx.tolist()):
+                if not contact[k]:
+                    contact[k] = self.space.segment_query_first(
+                        tuple(self.prev_position[a]), tuple(self.position[a]),
+                        float(self.radius[a]), _OBSTACLES_ONLY) is not None
+        return bool(contact[0]) if single else contact
 
     def ray_cast(self, origin: Sequence[float], angles: np.ndarray, max_range_m: float,
                  include_agents: bool = True, exclude: int | None = None) -> np.ndarray:

@@ -14,11 +14,12 @@ import importlib
 import inspect
 from typing import Any
 
-from .base import (CrowdSpec, HumanPolicy, HumanPolicyProtocol, human_obs_dim,
-                   split_human_obs)
+from crowdnav_mz.spaces import CrowdSpec, HumanPolicyProtocol, human_obs_dim, split_human_obs
+
+from .base import HumanPolicy
 
 CROWD_METHODS = ("reset(seed)", "act(obs)")
-"""What a crowd model must have (:class:`~crowdnav_mz.policies.base.HumanPolicyProtocol`)."""
+"""What a crowd model must have (:class:`~crowdnav_mz.spaces.HumanPolicyProtocol`)."""
 
 _REGISTRY: dict[str, str | type] = {
     "orca": "crowdnav_mz.policies.orca:ORCA",

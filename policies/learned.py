@@ -44,11 +44,16 @@ from typing import Any
 import numba
 import numpy as np
 
-from crowdnav_mz.agents.checkpoint import CROWD_FORMAT, CROWD_VERSION, load_data
+from crowdnav_mz.datafiles import CROWD_FORMAT, CROWD_VERSION, load_data
+from crowdnav_mz.spaces import (GOAL, GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX,
+                                N_VY, NEIGHBOR_DIM, POS, PX, PY, RADIUS, SELF_DIM, V_PREF, VX, VY,
+                                split_human_obs)
 
-from .base import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, PX, PY, RADIUS,
-                   V_PREF, VX, VY, HumanPolicy, split_human_obs)
+from .base import HumanPolicy
 
+F_GOAL_DIST, F_VX, F_VY, F_RADIUS, F_V_PREF = range(5)
+"""Columns of the own-state features (:func:`features`): capped goal distance, goal-frame
+velocity over ``v_pref`` (x, y), radius, ``v_pref``."""
 SELF_FEATURES = 5
 NEIGHBOR_FEATURES = 8
 WALL_RANGE_M = 3.0
@@ -85,7 +90,7 @@ def features(obs: np.ndarray, walls=None) -> tuple[np.ndarray, np.ndarray, np.nd
     own, nb = split_human_obs(obs)
     own = own.astype(np.float32, copy=False)
     nb = nb.astype(np.float32, copy=False)
-    to_goal = own[:, [GX, GY]] - own[:, [PX, PY]]
+    to_goal = own[:, GOAL] - own[:, POS]
     dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
     safe = np.where(dist > 1e-6, dist, 1.0)
     ux = np.where(dist > 1e-6, to_goal[:, 0] / safe, 1.0).astype(np.float32)
@@ -130,14 +135,14 @@ def features(obs: np.ndarray, walls=None) -> tuple[np.ndarray, np.ndarray, np.nd
 def _features_kernel(obs, walls, own_f, nb_f, mask, frame):
     """:func:`features` in one loop (float32 throughout, the numpy version's arithmetic)."""
     m = obs.shape[0]
-    K = (obs.shape[1] - 8) // 7
+    K = (obs.shape[1] - SELF_DIM) // NEIGHBOR_DIM
     W = walls.shape[0]
     w_range = np.float32(WALL_RANGE_M)
     lo, hi = np.float32(_GAP_RANGE_M[0]), np.float32(_GAP_RANGE_M[1])
     scale, cap = np.float32(_POS_SCALE_M), np.float32(_DIST_CAP_M)
     for i in range(m):
-        px, py, vx, vy, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4]
-        ex, ey, vp = obs[i, 5] - px, obs[i, 6] - py, obs[i, 7]
+        px, py, vx, vy, r = obs[i, PX], obs[i, PY], obs[i, VX], obs[i, VY], obs[i, RADIUS]
+        ex, ey, vp = obs[i, GX] - px, obs[i, GY] - py, obs[i, V_PREF]
         d = np.float32(np.sqrt(ex * ex + ey * ey))
         if d > 1e-6:
             ux, uy = ex / d, ey / d
@@ -145,18 +150,18 @@ def _features_kernel(obs, walls, own_f, nb_f, mask, frame):
             ux, uy = np.float32(1.0), np.float32(0.0)
         inv_v = np.float32(1.0) / max(vp, np.float32(1e-6))
         frame[i, 0], frame[i, 1] = ux, uy
-        own_f[i, 0] = min(d, cap) / scale
-        own_f[i, 1] = (vx * ux + vy * uy) * inv_v
-        own_f[i, 2] = (-vx * uy + vy * ux) * inv_v
-        own_f[i, 3] = r
-        own_f[i, 4] = vp
+        own_f[i, F_GOAL_DIST] = min(d, cap) / scale
+        own_f[i, F_VX] = (vx * ux + vy * uy) * inv_v
+        own_f[i, F_VY] = (-vx * uy + vy * ux) * inv_v
+        own_f[i, F_RADIUS] = r
+        own_f[i, F_V_PREF] = vp
         for k in range(K):
-            b = 8 + 7 * k
-            mk = obs[i, b + 6]
+            b = SELF_DIM + NEIGHBOR_DIM * k
+            mk = obs[i, b + N_MASK]
             mask[i, k] = mk
-            dx, dy = obs[i, b], obs[i, b + 1]
-            wx, wy = obs[i, b + 2] - vx, obs[i, b + 3] - vy
-            r_sum = obs[i, b + 4] + r
+            dx, dy = obs[i, b + N_DX], obs[i, b + N_DY]
+            wx, wy = obs[i, b + N_VX] - vx, obs[i, b + N_VY] - vy
+            r_sum = obs[i, b + N_RADIUS] + r
             gap = min(max(np.float32(np.sqrt(dx * dx + dy * dy)) - r_sum, lo), hi)
             nb_f[i, k, 0] = (dx * ux + dy * uy) / scale * mk
             nb_f[i, k, 1] = (-dx * uy + dy * ux) / scale * mk
@@ -164,7 +169,7 @@ def _features_kernel(obs, walls, own_f, nb_f, mask, frame):
             nb_f[i, k, 3] = (-wx * uy + wy * ux) * inv_v * mk
             nb_f[i, k, 4] = gap * mk
             nb_f[i, k, 5] = r_sum * mk
-            nb_f[i, k, 6] = obs[i, b + 5] * mk
+            nb_f[i, k, 6] = obs[i, b + N_IS_ROBOT] * mk
             nb_f[i, k, 7] = 0.0
         for j in range(W):
             ax, ay = walls[j, 0], walls[j, 1]
@@ -193,7 +198,7 @@ def fast_features(obs: np.ndarray, walls=None):
     own, _ = split_human_obs(obs)          # checks the layout
     obs = np.ascontiguousarray(obs, dtype=np.float32)
     w = _walls_array(walls)
-    m, K = obs.shape[0], (obs.shape[1] - 8) // 7 + w.shape[0]
+    m, K = obs.shape[0], (obs.shape[1] - SELF_DIM) // NEIGHBOR_DIM + w.shape[0]
     own_f = np.empty((m, SELF_FEATURES), np.float32)
     nb_f = np.empty((m, K, NEIGHBOR_FEATURES), np.float32)
     mask = np.empty((m, K), np.float32)
@@ -487,7 +492,7 @@ class Learned(HumanPolicy):
     def act(self, obs: np.ndarray) -> np.ndarray:
         own, nb, mask, frame = fast_features(obs, getattr(self, "_walls", None))
         mean = actor_mean(self._layers, own, nb, mask)
-        return velocity_from_action(mean, frame, own[:, 4].astype(np.float64))
+        return velocity_from_action(mean, frame, own[:, F_V_PREF].astype(np.float64))
 
     def params(self) -> dict[str, Any]:
         return {"checkpoint": self.checkpoint}

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import GX, GY, PX, PY, V_PREF, HumanPolicy, split_human_obs
+from crowdnav_mz.spaces import GOAL, POS, V_PREF, split_human_obs
+
+from .base import HumanPolicy
 
 
 class Linear(HumanPolicy):
@@ -30,7 +32,7 @@ class Linear(HumanPolicy):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         own, _ = split_human_obs(obs)
-        to_goal = own[:, [GX, GY]].astype(np.float64) - own[:, [PX, PY]]
+        to_goal = own[:, GOAL].astype(np.float64) - own[:, POS]
         dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
         speed = own[:, V_PREF].astype(np.float64)
         if self.time_step_s is not None:

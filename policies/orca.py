@@ -94,11 +94,14 @@ from typing import Any
 import numba
 import numpy as np
 
-from .orca_obstacles import build_obstacles, obstacle_lines_for
-from .base import (
+from crowdnav_mz.spaces import (
     GX, GY, N_DX, N_DY, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX, PY, RADIUS, SELF_DIM,
-    V_PREF, VX, VY, CrowdSpec, HumanPolicy, real_param,
+    V_PREF, VX, VY, CrowdSpec,
 )
+
+from .base import HumanPolicy, real_param
+from .orca_obstacles import (LINE_DX, LINE_DY, LINE_PX, LINE_PY, RVO_EPSILON, build_obstacles,
+                             obstacle_lines_for)
 
 __all__ = [
     "RVO_EPSILON",
@@ -114,12 +117,6 @@ __all__ = [
     "linear_program3",
 ]
 
-RVO_EPSILON = 1e-5
-"""RVO2's tolerance: lines whose direction determinant is at most this are parallel."""
-
-# Columns of a constraint line in the (L, 4) line buffers: a point on the line and its unit
-# direction; the permitted half-plane lies to the left of the direction.
-_LPX, _LPY, _LDX, _LDY = 0, 1, 2, 3
 # Columns of a candidate neighbour in the (K, 5) candidate buffers.
 _CRX, _CRY, _CVX, _CVY, _CR = 0, 1, 2, 3, 4
 _CAND_DIM = 5
@@ -231,10 +228,10 @@ def agent_orca_lines(vel_x, vel_y, radius, cand, nbr_idx, n_nbr, inv_time_horizo
             ux = s * uwx
             uy = s * uwy
 
-        lines[n, _LPX] = vel_x + 0.5 * ux
-        lines[n, _LPY] = vel_y + 0.5 * uy
-        lines[n, _LDX] = dx
-        lines[n, _LDY] = dy
+        lines[n, LINE_PX] = vel_x + 0.5 * ux
+        lines[n, LINE_PY] = vel_y + 0.5 * uy
+        lines[n, LINE_DX] = dx
+        lines[n, LINE_DY] = dy
         n += 1
     return n
 
@@ -250,10 +247,10 @@ def linear_program1(lines, line_no, radius, opt_x, opt_y, direction_opt):
 
     Returns ``(ok, x, y)``; ``ok`` is False when the constraints leave nothing on the line.
     """
-    px = lines[line_no, _LPX]
-    py = lines[line_no, _LPY]
-    dx = lines[line_no, _LDX]
-    dy = lines[line_no, _LDY]
+    px = lines[line_no, LINE_PX]
+    py = lines[line_no, LINE_PY]
+    dx = lines[line_no, LINE_DX]
+    dy = lines[line_no, LINE_DY]
     dot = px * dx + py * dy
     discriminant = dot * dot + radius * radius - (px * px + py * py)
     if discriminant < 0.0:
@@ -264,10 +261,10 @@ def linear_program1(lines, line_no, radius, opt_x, opt_y, direction_opt):
     t_right = -dot + sqrt_disc
 
     for i in range(line_no):
-        idx = lines[i, _LDX]
-        idy = lines[i, _LDY]
+        idx = lines[i, LINE_DX]
+        idy = lines[i, LINE_DY]
         denominator = _det(dx, dy, idx, idy)
-        numerator = _det(idx, idy, px - lines[i, _LPX], py - lines[i, _LPY])
+        numerator = _det(idx, idy, px - lines[i, LINE_PX], py - lines[i, LINE_PY])
         if abs(denominator) <= RVO_EPSILON:
             # (Almost) parallel lines.
             if numerator < 0.0:
@@ -317,7 +314,7 @@ def linear_program2(lines, n_lines, radius, opt_x, opt_y, direction_opt):
         ry = opt_y
 
     for i in range(n_lines):
-        if _det(lines[i, _LDX], lines[i, _LDY], lines[i, _LPX] - rx, lines[i, _LPY] - ry) > 0.0:
+        if _det(lines[i, LINE_DX], lines[i, LINE_DY], lines[i, LINE_PX] - rx, lines[i, LINE_PY] - ry) > 0.0:
             # The result violates line i: optimise on line i.
             ok, nx, ny = linear_program1(lines, i, radius, opt_x, opt_y, direction_opt)
             if not ok:
@@ -334,10 +331,10 @@ def linear_program3(lines, n_lines, num_obst_lines, begin_line, radius, rx, ry, 
     at least ``n_lines`` rows. Returns the new ``(x, y)``."""
     distance = 0.0
     for i in range(begin_line, n_lines):
-        idx = lines[i, _LDX]
-        idy = lines[i, _LDY]
-        ipx = lines[i, _LPX]
-        ipy = lines[i, _LPY]
+        idx = lines[i, LINE_DX]
+        idy = lines[i, LINE_DY]
+        ipx = lines[i, LINE_PX]
+        ipy = lines[i, LINE_PY]
         if _det(idx, idy, ipx - rx, ipy - ry) > distance:
             # The result violates line i by more than the current worst violation.
             n_proj = 0
@@ -346,10 +343,10 @@ def linear_program3(lines, n_lines, num_obst_lines, begin_line, radius, rx, ry, 
                     proj_lines[n_proj, col] = lines[j, col]
                 n_proj += 1
             for j in range(num_obst_lines, i):
-                jdx = lines[j, _LDX]
-                jdy = lines[j, _LDY]
-                jpx = lines[j, _LPX]
-                jpy = lines[j, _LPY]
+                jdx = lines[j, LINE_DX]
+                jdy = lines[j, LINE_DY]
+                jpx = lines[j, LINE_PX]
+                jpy = lines[j, LINE_PY]
                 determinant = _det(idx, idy, jdx, jdy)
                 if abs(determinant) <= RVO_EPSILON:
                     # Parallel lines.
@@ -366,10 +363,10 @@ def linear_program3(lines, n_lines, num_obst_lines, begin_line, radius, rx, ry, 
                 ddx = jdx - idx
                 ddy = jdy - idy
                 norm = math.sqrt(ddx * ddx + ddy * ddy)
-                proj_lines[n_proj, _LPX] = lpx
-                proj_lines[n_proj, _LPY] = lpy
-                proj_lines[n_proj, _LDX] = ddx / norm
-                proj_lines[n_proj, _LDY] = ddy / norm
+                proj_lines[n_proj, LINE_PX] = lpx
+                proj_lines[n_proj, LINE_PY] = lpy
+                proj_lines[n_proj, LINE_DX] = ddx / norm
+                proj_lines[n_proj, LINE_DY] = ddy / norm
                 n_proj += 1
 
             fail, nx, ny = linear_program2(proj_lines, n_proj, radius, -idy, idx, True)

@@ -35,6 +35,12 @@ import numpy as np
 from crowdnav_mz.scenario import obstacle_shape_error
 
 RVO_EPSILON = 1e-5
+"""RVO2's only tolerance: lines whose direction determinant is at most this are parallel (and
+the tree's side test allows this much slack)."""
+
+LINE_PX, LINE_PY, LINE_DX, LINE_DY = 0, 1, 2, 3
+"""Columns of a constraint line in the ``(L, 4)`` line buffers of ORCA: a point on the line and
+its unit direction; the permitted half-plane lies to the left of the direction."""
 
 
 @dataclass(frozen=True)
@@ -266,10 +272,10 @@ def _cutoff_circle_line(lines, n, vx, vy, cx, cy, r):
     wx, wy = vx - cx, vy - cy
     wn = math.sqrt(wx * wx + wy * wy)
     ux, uy = wx / wn, wy / wn
-    lines[n, 0] = cx + r * ux
-    lines[n, 1] = cy + r * uy
-    lines[n, 2] = uy
-    lines[n, 3] = -ux
+    lines[n, LINE_PX] = cx + r * ux
+    lines[n, LINE_PY] = cy + r * uy
+    lines[n, LINE_DX] = uy
+    lines[n, LINE_DY] = -ux
 
 
 @numba.njit(cache=True)
@@ -287,7 +293,7 @@ def obstacle_orca_lines(px, py, vx, vy, radius, time_horizon_obst, nbr, n_nbr, p
         r2x, r2y = point[o2, 0] - px, point[o2, 1] - py
         covered = False
         for j in range(n_lines):
-            lpx, lpy, ldx, ldy = lines[j, 0], lines[j, 1], lines[j, 2], lines[j, 3]
+            lpx, lpy, ldx, ldy = lines[j, LINE_PX], lines[j, LINE_PY], lines[j, LINE_DX], lines[j, LINE_DY]
             if (_det(inv * r1x - lpx, inv * r1y - lpy, ldx, ldy) - inv * radius >= -RVO_EPSILON
                     and _det(inv * r2x - lpx, inv * r2y - lpy, ldx, ldy) - inv * radius >= -RVO_EPSILON):
                 covered = True
@@ -305,28 +311,28 @@ def obstacle_orca_lines(px, py, vx, vy, radius, time_horizon_obst, nbr, n_nbr, p
             # Collision with the left vertex; ignored if non-convex.
             if convex[o1]:
                 n = math.sqrt(dist_sq1)
-                lines[n_lines, 0] = 0.0
-                lines[n_lines, 1] = 0.0
-                lines[n_lines, 2] = -r1y / n
-                lines[n_lines, 3] = r1x / n
+                lines[n_lines, LINE_PX] = 0.0
+                lines[n_lines, LINE_PY] = 0.0
+                lines[n_lines, LINE_DX] = -r1y / n
+                lines[n_lines, LINE_DY] = r1x / n
                 n_lines += 1
             continue
         elif s > 1.0 and dist_sq2 <= radius_sq:
             # Collision with the right vertex; ignored if non-convex or if the next edge takes it.
             if convex[o2] and _det(r2x, r2y, unit_dir[o2, 0], unit_dir[o2, 1]) >= 0.0:
                 n = math.sqrt(dist_sq2)
-                lines[n_lines, 0] = 0.0
-                lines[n_lines, 1] = 0.0
-                lines[n_lines, 2] = -r2y / n
-                lines[n_lines, 3] = r2x / n
+                lines[n_lines, LINE_PX] = 0.0
+                lines[n_lines, LINE_PY] = 0.0
+                lines[n_lines, LINE_DX] = -r2y / n
+                lines[n_lines, LINE_DY] = r2x / n
                 n_lines += 1
             continue
         elif s >= 0.0 and s < 1.0 and dist_sq_line <= radius_sq:
             # Collision with the edge.
-            lines[n_lines, 0] = 0.0
-            lines[n_lines, 1] = 0.0
-            lines[n_lines, 2] = -unit_dir[o1, 0]
-            lines[n_lines, 3] = -unit_dir[o1, 1]
+            lines[n_lines, LINE_PX] = 0.0
+            lines[n_lines, LINE_PY] = 0.0
+            lines[n_lines, LINE_DX] = -unit_dir[o1, 0]
+            lines[n_lines, LINE_DY] = -unit_dir[o1, 1]
             n_lines += 1
             continue
 
@@ -413,22 +419,22 @@ def obstacle_orca_lines(px, py, vx, vy, radius, time_horizon_obst, nbr, n_nbr, p
 
         if d_cut <= d_left and d_cut <= d_right:
             dx, dy = -unit_dir[o1, 0], -unit_dir[o1, 1]
-            lines[n_lines, 0] = lcx + radius * inv * -dy
-            lines[n_lines, 1] = lcy + radius * inv * dx
+            lines[n_lines, LINE_PX] = lcx + radius * inv * -dy
+            lines[n_lines, LINE_PY] = lcy + radius * inv * dx
         elif d_left <= d_right:
             if left_foreign:
                 continue
             dx, dy = llx, lly
-            lines[n_lines, 0] = lcx + radius * inv * -dy
-            lines[n_lines, 1] = lcy + radius * inv * dx
+            lines[n_lines, LINE_PX] = lcx + radius * inv * -dy
+            lines[n_lines, LINE_PY] = lcy + radius * inv * dx
         else:
             if right_foreign:
                 continue
             dx, dy = -rlx, -rly
-            lines[n_lines, 0] = rcx + radius * inv * -dy
-            lines[n_lines, 1] = rcy + radius * inv * dx
-        lines[n_lines, 2] = dx
-        lines[n_lines, 3] = dy
+            lines[n_lines, LINE_PX] = rcx + radius * inv * -dy
+            lines[n_lines, LINE_PY] = rcy + radius * inv * dx
+        lines[n_lines, LINE_DX] = dx
+        lines[n_lines, LINE_DY] = dy
         n_lines += 1
     return n_lines
 

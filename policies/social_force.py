@@ -56,7 +56,10 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from .base import NEIGHBOR_DIM, SELF_DIM, CrowdSpec, HumanPolicy, real_param
+from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_VX, N_VY, NEIGHBOR_DIM, PX, PY,
+                                SELF_DIM, V_PREF, VX, VY, CrowdSpec)
+
+from .base import HumanPolicy, real_param
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -101,13 +104,13 @@ def social_force_from_obs(obs, dt, tau, v0, sigma, step_width, cos_phi, outside_
                           wall_range, max_speed_factor, walls):
     """New velocities ``(m, 2)`` float64 for stacked human observations ``(m, 8 + 7K)``."""
     m = obs.shape[0]
-    n_slots = (obs.shape[1] - 8) // 7
+    n_slots = (obs.shape[1] - SELF_DIM) // NEIGHBOR_DIM
     out = np.empty((m, 2))
     for i in range(m):
-        px, py = float(obs[i, 0]), float(obs[i, 1])
-        vx, vy = float(obs[i, 2]), float(obs[i, 3])
-        gx, gy = float(obs[i, 5]) - px, float(obs[i, 6]) - py
-        v_pref = float(obs[i, 7])
+        px, py = float(obs[i, PX]), float(obs[i, PY])
+        vx, vy = float(obs[i, VX]), float(obs[i, VY])
+        gx, gy = float(obs[i, GX]) - px, float(obs[i, GY]) - py
+        v_pref = float(obs[i, V_PREF])
         dist = math.sqrt(gx * gx + gy * gy)
         wx, wy = gx, gy
         if dist > v_pref:
@@ -123,11 +126,12 @@ def social_force_from_obs(obs, dt, tau, v0, sigma, step_width, cos_phi, outside_
         fx = (wx - vx) / tau
         fy = (wy - vy) / tau
         for k in range(n_slots):
-            base = 8 + 7 * k
-            if obs[i, base + 6] == 0.0:
+            base = SELF_DIM + NEIGHBOR_DIM * k
+            if obs[i, base + N_MASK] == 0.0:
                 continue
-            rx, ry = -float(obs[i, base]), -float(obs[i, base + 1])
-            sx, sy = float(obs[i, base + 2]) * step_width, float(obs[i, base + 3]) * step_width
+            rx, ry = -float(obs[i, base + N_DX]), -float(obs[i, base + N_DY])
+            sx = float(obs[i, base + N_VX]) * step_width
+            sy = float(obs[i, base + N_VY]) * step_width
             ax, ay = _agent_force(rx, ry, sx, sy, v0, sigma)
             if en > 0.0:
                 fn = math.sqrt(ax * ax + ay * ay)

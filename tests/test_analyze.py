@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from crowdnav_mz.analyze import (correlations, fisher_interval, main, pearson, rankdata,
-                                 spearman)
+                                 scatter_figure, spearman)
 
 
 def test_rank_and_correlation_closed_forms():
@@ -44,6 +44,45 @@ def test_intervals_cover_a_known_correlation():
     lo, hi = fisher_interval(0.5, 28)
     assert lo == pytest.approx(math.tanh(math.atanh(0.5) - 1.959963984540054 / 5))
     assert hi == pytest.approx(math.tanh(math.atanh(0.5) + 1.959963984540054 / 5))
+
+
+def test_the_bootstrap_resamples_whole_groups_and_pools_their_steps():
+    """The interval is the 2.5 and 97.5 percentiles of the correlations of resamples of whole
+    groups, each resample drawn as ``rng.integers(groups, size=groups)`` from the seed's
+    generator: the same numbers as that loop written out."""
+    rng = np.random.default_rng(3)
+    sizes = rng.integers(5, 40, size=12)
+    groups = np.repeat(np.arange(12) * 7, sizes)                # ids need not be 0 … n-1
+    x = rng.normal(size=len(groups)) + np.repeat(rng.normal(size=12), sizes)
+    y = 0.4 * x + rng.normal(size=len(groups))
+    s = correlations(x, y, groups, n_boot=200, seed=5)
+    members = [np.flatnonzero(groups == g) for g in np.unique(groups)]
+    draws = np.random.default_rng(5)
+    r, rho = [], []
+    for _ in range(200):
+        idx = np.concatenate([members[k] for k in draws.integers(12, size=12)])
+        r.append(pearson(x[idx], y[idx]))
+        rho.append(spearman(x[idx], y[idx]))
+    assert s["groups"] == 12
+    assert s["pearson_bootstrap_ci95"] == pytest.approx(np.percentile(r, [2.5, 97.5]), abs=1e-12)
+    assert s["spearman_bootstrap_ci95"] == pytest.approx(np.percentile(rho, [2.5, 97.5]), abs=1e-12)
+    one = correlations(x, y, np.zeros(len(x)), n_boot=10)        # one group: nothing to resample
+    assert one["groups"] == 1 and all(math.isnan(v) for v in one["pearson_bootstrap_ci95"])
+
+
+def test_the_scatter_plot_shows_every_step_and_rings_and_labels_the_picked_ones():
+    rng = np.random.default_rng(0)
+    x, y = rng.random(300), rng.random(300) * 2
+    picks = [(int(np.argmin(y)), "seed 4, t=1.00 s"), (int(np.argmax(y)), "seed 9, t=7.25 s")]
+    fig = scatter_figure(x, y, picks, "r = 0.01, rho = 0.02 (300 steps)")
+    (ax,) = fig.axes
+    dots, *rings = ax.collections
+    assert np.array_equal(dots.get_offsets(), np.column_stack([x, y]))
+    assert [ring.get_offsets().tolist() for ring in rings] == [[[x[i], y[i]]] for i, _ in picks]
+    assert [t.get_text() for t in ax.texts] == [text for _, text in picks]
+    assert ax.get_xlabel() == "attention to others" and ax.get_ylabel() == "hyperbolic radius"
+    assert ax.get_title().endswith("\nr = 0.01, rho = 0.02 (300 steps)")
+    assert tuple(fig.get_size_inches() * fig.dpi) == (640, 480)
 
 
 def test_radius_command_on_an_untrained_robot(tmp_path, capsys):

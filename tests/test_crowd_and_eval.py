@@ -241,7 +241,10 @@ def test_wheel_contains_the_mapped_packages(tmp_path):
                      "crowdnav_mz/scenarios/generalization.toml",
                      "crowdnav_mz/policies/learned.py", "crowdnav_mz/policies/data/learned_default.pt",
                      "crowdnav_mz/human_env.py", "crowdnav_mz/train_humans.py",
-                     "crowdnav_mz/pretrained.py", "crowdnav_mz/paper.py",
+                     "crowdnav_mz/pretrained.py", "crowdnav_mz/paper.py", "crowdnav_mz/cli.py",
+                     "crowdnav_mz/runs.py", "crowdnav_mz/evaluation.py", "crowdnav_mz/datafiles.py",
+                     "crowdnav_mz/robot_training.py", "crowdnav_mz/crowd_training.py",
+                     "crowdnav_mz/agents/ppo.py", "crowdnav_mz/agents/shipped.py",
                      *(f"crowdnav_mz/agents/pretrained/{p.name}"
                        for p in (root / "agents" / "pretrained").glob("*.pt"))]:
         assert required in names, required

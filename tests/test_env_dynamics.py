@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import crowdnav_mz
+from crowdnav_mz._kernels import closest_approach as _closest_approach
 from crowdnav_mz.env import ROBOT, holonomic_actions, unicycle_actions
-from crowdnav_mz.world import closest_approach
 
 from conftest import ONE_HUMAN
 
@@ -81,6 +81,12 @@ def test_collision_detected_mid_step_by_closest_approach(scenario_file):
     assert info[ROBOT]["progress_m"] == pytest.approx(progress)
     assert rew[ROBOT] == pytest.approx(-0.25 + 0.2 * progress + (d - 0.2))
     assert rew["human_0"] == pytest.approx(0.2 * 0.25 - 0.25)
+
+
+def closest_approach(p_a, v_a, p_b, v_b, dt):
+    """The step's closest centre distance between agents a and b (the one kernel)."""
+    dp, dv = np.subtract(p_b, p_a), np.subtract(v_b, v_a)
+    return _closest_approach(dp[0], dp[1], dv[0], dv[1], dt)
 
 
 def test_closest_approach_closed_forms():

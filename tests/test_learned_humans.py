@@ -39,7 +39,7 @@ def run_direct(seed: int, policy, episodes: int = 1):
         steps = []
         while env.agents:
             obs = env.human_obs_array
-            acts = {a: policy(obs[env._index[a]])[0].astype(np.float32) for a in env.agents}
+            acts = {a: policy(obs[env.index_of(a)])[0].astype(np.float32) for a in env.agents}
             steps.append(env.step(acts))
         out.append(steps)
     return out, env
@@ -60,7 +60,7 @@ def test_a_human_leaves_on_the_step_it_reaches_its_goal_with_the_success_reward(
     while env.agents:
         obs = env.human_obs_array
         before = list(env.agents)
-        _, rew, term, trunc, info = env.step({a: walk_to_goal(obs[env._index[a]])[0]
+        _, rew, term, trunc, info = env.step({a: walk_to_goal(obs[env.index_of(a)])[0]
                                               for a in env.agents})
         step += 1
         assert set(rew) == set(before)                    # only agents that were in the step
@@ -81,7 +81,7 @@ def test_a_human_leaves_on_the_step_it_reaches_its_goal_with_the_success_reward(
     assert len(left_at) == env.n_humans                   # linear walkers all arrive
     assert len(set(left_at.values())) > 1                 # at different steps
     # A left human stands at its goal.
-    i = env._index[max(left_at, key=left_at.get)]
+    i = env.index_of(max(left_at, key=left_at.get))
     assert np.linalg.norm(env.env.world.position[1 + i] - env.env.human_goals[i]) < env.env.human_radius[i]
 
 

@@ -1,4 +1,5 @@
-"""The corridor and doorway scenarios: spawning clear of walls, and crowds that keep out of them."""
+"""The corridor and doorway scenarios: spawning clear of walls, crowds that keep out of them, and
+the world's wall distances against a reference."""
 
 import numpy as np
 import pytest
@@ -61,8 +62,12 @@ def test_crowds_keep_humans_out_of_the_walls(name, crowd):
         env.reset(seed=seed)
         for _ in range(120):
             _, _, term, trunc, _ = env.step(0)
-            worst = min(worst, _wall_gaps(env.env.world.position[1:], env.env.human_radius,
-                                          walls, closed).min())
+            ref = _wall_gaps(env.env.world.position[1:], env.env.human_radius, walls, closed)
+            gaps = env.env.world.obstacle_gaps(slice(1, None))   # the world's one wall path
+            outside = ref > -1.0
+            assert gaps[outside] == pytest.approx(ref[outside], abs=1e-12)
+            assert (gaps[~outside] < 0).all()
+            worst = min(worst, ref.min())
             if term or trunc:
                 break
     assert worst > -0.02, worst                      # never inside a wall (ORCA: within rounding)

@@ -1,15 +1,19 @@
 """Shipped robots: export with a manifest, loading by name, and the paper-tables command."""
 
+import shlex
+
 import numpy as np
 import pytest
 import torch
 from conftest import FEW_HUMANS
 
 from crowdnav_mz import paper, pretrained
-from crowdnav_mz.agents.checkpoint import load_checkpoint
+from crowdnav_mz.agents import shipped
+from crowdnav_mz.agents.checkpoint import load_checkpoint, load_robot
+from crowdnav_mz.cli import CommandParser, add_options, options_from_args
 from crowdnav_mz.evaluate import main as evaluate_main
+from crowdnav_mz.robot_training import command_line, saved_options
 from crowdnav_mz.train import Options, train
-
 
 
 @pytest.fixture
@@ -26,7 +30,7 @@ def run_dir(tmp_path, scenario_file):
 def shipped_dir(tmp_path, monkeypatch):
     d = tmp_path / "pretrained"
     d.mkdir()
-    monkeypatch.setattr(pretrained, "_data_dir", lambda: d)
+    monkeypatch.setattr(shipped, "data_dir", lambda: d)
     return d
 
 
@@ -57,11 +61,42 @@ def test_export_commands_name_the_fade_unless_it_is_the_default():
     ``--no-intrinsic-fade``, the default fade is left out, another one is spelled out."""
     opts = dict(scenario="complex", agent="hyp2nav", embedding_dim=None, curiosity="hyper", humans=None,
                 seed=0, target_update_episodes=500, validate_every=500, centre_intrinsic=True)
-    none, default, other = (pretrained._command(opts | {"intrinsic_fade": f}, "runs/x", 10_000)
+    none, default, other = (command_line(saved_options(opts | {"intrinsic_fade": f}, out="runs/x",
+                                                       episodes=10_000))
                             for f in (None, [3000, 6000], [2000, 5000]))
     assert none.split().count("--no-intrinsic-fade") == 1 and "--intrinsic-fade" not in none.split()
     assert "intrinsic-fade" not in default
     assert "--intrinsic-fade 2000 5000" in other and "--no-intrinsic-fade" not in other
+
+
+def test_an_old_runs_command_gives_back_its_options():
+    """The options of a run from before centring, the cap, the fade and the time-out choice
+    existed (none saved) are those it trained with, and its command line parses back to them."""
+    old = dict(scenario="complex", agent="sgd3qn", embedding_dim=None, curiosity="icm",
+               curvature=1.0, humans=None, seed=0, validate_every=250, val_episodes=100,
+               checkpoint_every=100, batches_per_episode=50, batch_size=100, buffer_size=100_000,
+               target_update_episodes=100, lr=1e-3, threads=2)
+    o = saved_options(old, episodes=1500, out="runs/old")
+    assert (o.centre_intrinsic, o.intrinsic_cap, o.intrinsic_fade, o.timeouts) == (False, None, None,
+                                                                                   "truncate")
+    cmd = command_line(o)
+    assert cmd == ("python -m crowdnav_mz.train --agent sgd3qn --curiosity icm --episodes 1500"
+                   " --out runs/old --validate-every 250 --target-update 100 --no-centre-intrinsic"
+                   " --no-intrinsic-fade")
+    parser = CommandParser()
+    add_options(parser, Options)
+    assert options_from_args(Options, parser.parse_args(shlex.split(cmd)[3:])) == o
+
+
+def test_load_robot_takes_one_of_a_checkpoint_and_a_name(run_dir, shipped_dir):
+    pretrained.export(run_dir, "tiny")
+    assert load_robot(run_dir / "best.pt").name == "hyp2nav(E=2, curiosity=hyper)"
+    assert load_robot(pretrained="tiny").name == pretrained.load("tiny").name == "tiny"
+    for bad in ({}, {"checkpoint": run_dir / "best.pt", "pretrained": "tiny"}):
+        with pytest.raises(ValueError, match="a robot checkpoint or the name of a shipped robot"):
+            load_robot(**bad)
+    with pytest.raises(FileNotFoundError, match="missing.pt' does not exist"):
+        load_robot(run_dir / "missing.pt")
 
 
 def test_bad_names_and_runs_are_named(run_dir, shipped_dir, tmp_path):

@@ -6,7 +6,7 @@ exit and no traceback; a full disk is an error naming the file; a resumed run le
 temporary files and logs each TensorBoard step once.
 """
 
-import os
+import csv
 import resource
 import shutil
 import signal
@@ -22,7 +22,7 @@ from crowdnav_mz.agents import checkpoint
 from crowdnav_mz.agents.checkpoint import (CROWD_FORMAT, CROWD_RESUME_FORMAT, FORMAT,
                                            RESUME_FORMAT, CheckpointWriteError, load_data,
                                            save_torch_atomic)
-from crowdnav_mz.runlog import read_events
+from crowdnav_mz.runlog import TensorBoardWriter
 from crowdnav_mz.train import Options, train
 
 SHIPPED_CROWD = Path(checkpoint.__file__).resolve().parents[1] / "policies" / "data" / "learned_default.pt"
@@ -126,7 +126,7 @@ def test_a_crafted_pickle_runs_no_code_in_load_data(crafted, fmt):
 
 def test_a_crafted_pickle_runs_no_code_in_any_loader(crafted, finished, tmp_path, monkeypatch):
     from crowdnav_mz import pretrained
-    from crowdnav_mz.agents.d3qn import D3QNRobot
+    from crowdnav_mz.agents import shipped
     from crowdnav_mz.analyze import intrinsic_by_goal_distance
     from crowdnav_mz.policies.learned import Learned, load_checkpoint as load_crowd
 
@@ -134,14 +134,15 @@ def test_a_crafted_pickle_runs_no_code_in_any_loader(crafted, finished, tmp_path
     run = tmp_path / "run"
     shutil.copytree(finished["robot"], run)
     shutil.copy(path, run / "best.pt")
-    shipped = tmp_path / "shipped"
-    shipped.mkdir()
-    shutil.copy(path, shipped / "evil.pt")
-    monkeypatch.setattr(pretrained, "_data_dir", lambda: shipped)
-    loaders = [lambda: checkpoint.load_checkpoint(path), lambda: D3QNRobot.from_checkpoint(path),
+    shipped_dir = tmp_path / "shipped"
+    shipped_dir.mkdir()
+    shutil.copy(path, shipped_dir / "evil.pt")
+    monkeypatch.setattr(shipped, "data_dir", lambda: shipped_dir)
+    loaders = [lambda: checkpoint.load_checkpoint(path), lambda: checkpoint.load_robot(path),
                lambda: load_crowd(path), lambda: Learned(checkpoint=path),
                lambda: intrinsic_by_goal_distance(str(path)), lambda: pretrained.manifest("evil"),
-               lambda: pretrained.load("evil"), lambda: pretrained.export(run, "x", out_dir=tmp_path)]
+               lambda: checkpoint.load_robot(pretrained="evil"),
+               lambda: pretrained.export(run, "x", out_dir=tmp_path)]
     for load in loaders:
         with pytest.raises(ValueError, match="data only"):
             load()
@@ -435,37 +436,44 @@ def test_resume_removes_stale_temporary_files(robot_run, finished):
     assert not list(robot_run.rglob("*.tmp"))
 
 
-def _scalar_steps(tb_dir, tag):
-    steps = []
-    for path in sorted(tb_dir.glob("events.out.tfevents.*")):
-        steps += [e["step"] for e in read_events(path) if tag in e["scalars"]]
-    return steps
+def _shown(tb_dir, tag) -> list[tuple[int, float]]:
+    """``(step, value)`` of ``tag`` as TensorBoard shows ``tb_dir`` (every event file in name
+    order, purges applied)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(str(tb_dir))
+    accumulator.Reload()
+    if tag not in accumulator.Tags()["scalars"]:
+        return []
+    return [(e.step, e.value) for e in accumulator.Scalars(tag)]
 
 
 def test_a_resumed_run_logs_each_tensorboard_step_once(robot_run, finished):
-    """Killed after episode 6 with the last checkpoint at 4: the killed run's event file holds
-    episodes 5 and 6 and half a record; the resumed run logs 5 and 6 again, and each step is in
-    the log once."""
-    from crowdnav_mz import runlog
-
-    (events,) = (robot_run / "tb").glob("events.out.tfevents.*")
-    after = [runlog._frame_record(runlog._encode_event(0.0, step, scalars={"charts/return": 0.5}))
-             for step in (5, 6, 7)]
-    with open(events, "ab") as f:
-        f.write(after[0] + after[1] + after[2][:-5])
+    """Killed after episode 7 with the last checkpoint at 4: the killed run's event file holds
+    episodes 5 to 7; the resumed run logs 5 and 6 again, and TensorBoard shows each step once,
+    with the values of train.csv, and nothing of the killed run after the checkpoint."""
+    with TensorBoardWriter(robot_run / "tb", filename_suffix=".killed") as killed:
+        for step in (5, 6, 7):
+            killed.add_scalars({"charts/return": 99.0, "val/success_rate": 99.0}, step)
+    files = {p.name: p.stat().st_size for p in (robot_run / "tb").iterdir()}
     train(_tiny(robot_run, finished["scenario"], episodes=6, resume=True))
-    assert sorted(_scalar_steps(robot_run / "tb", "charts/return")) == [1, 2, 3, 4, 5, 6]
-    assert sorted(_scalar_steps(robot_run / "tb", "val/success_rate")) == [2, 4, 6]
-    assert read_events(events)[0]["file_version"] == runlog.FILE_VERSION
+    returns = [float(np.float32(r["return"])) for r in _csv_rows(robot_run / "train.csv")]
+    assert _shown(robot_run / "tb", "charts/return") == list(zip(range(1, 7), returns))
+    assert [step for step, _ in _shown(robot_run / "tb", "val/success_rate")] == [2, 4, 6]
+    assert all((robot_run / "tb" / name).stat().st_size == size for name, size in files.items())
 
 
 def test_a_resumed_crowd_run_logs_each_tensorboard_step_once(finished, tmp_path):
-    from crowdnav_mz.runlog import TensorBoardWriter
-
     out = tmp_path / "crowd"
     shutil.copytree(finished["crowd"], out)
     with TensorBoardWriter(out / "tb", filename_suffix=".killed") as w:   # a killed run's update 3
-        w.add_scalars({"charts/goal_rate": 0.5}, 3)
+        w.add_scalars({"charts/goal_rate": 99.0}, 3)
     train_humans.train(_crowd_opts(out, updates=3, resume=True))
-    assert sorted(_scalar_steps(out / "tb", "charts/goal_rate")) == [1, 2, 3]
-    assert os.path.exists(w.path)                  # rewritten without its update 3, not removed
+    shown = _shown(out / "tb", "charts/goal_rate")
+    assert [step for step, _ in shown] == [1, 2, 3] and shown[-1][1] != 99.0
+    assert len(list((out / "tb").glob("*.killed"))) == 1          # kept, not rewritten
+
+
+def _csv_rows(path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

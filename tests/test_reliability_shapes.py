@@ -57,7 +57,7 @@ def test_orca_robot_leaves_the_u_without_touching_it():
 def test_world_queries_use_the_real_polygon():
     w = World(np.array([0.3, 0.05]), obstacles=[U])
     w.set_state(np.array([U_START, [0.0, -8.9]]))            # agent 1 wholly inside the bottom bar
-    w.integrate(np.zeros((2, 2)))
+    w.step(np.zeros((2, 2)))
     assert not w.obstacle_contact_during_step(0)
     assert w.obstacle_contact_during_step(1)
     assert w.obstacle_distance(1) == pytest.approx(-0.1 - 0.05)

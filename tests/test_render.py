@@ -28,9 +28,9 @@ def test_attention_colours_relative_to_self():
 
 
 def test_frames_and_a_written_gif(tmp_path):
-    from crowdnav_mz.agents.d3qn import D3QNRobot
+    from crowdnav_mz.agents.checkpoint import load_robot
 
-    robot = D3QNRobot.from_checkpoint(_checkpoint(tmp_path))
+    robot = load_robot(_checkpoint(tmp_path))
     ep = record_episode(robot, "simple", seed=1)
     imgs = frames(ep)
     assert len(imgs) == len(ep["steps"]) >= 2

@@ -1,10 +1,10 @@
-"""The embedding-size study: table, bar chart geometry, and the command on a trained run."""
+"""The embedding-size study: table, bar chart, and the command on a trained run."""
 
 import pytest
 from conftest import FEW_HUMANS
+from matplotlib.container import BarContainer
 
 from crowdnav_mz import study
-from crowdnav_mz.plot import panel_box
 from crowdnav_mz.train import Options, train
 
 
@@ -21,27 +21,44 @@ ROWS = [_row("h2", "hyperbolic", 2, 0.9, 12.0), _row("e2", "Euclidean", 2, 0.2, 
         _row("h128", "hyperbolic", 128, 0.5, 10.0), _row("e128", "Euclidean", 128, 1.0, float("nan"))]
 
 
-def _bar_top(img, panel, group, bar, n_groups=2, n_bars=2):
-    """Topmost row of the bar's colour in the middle column of that bar."""
-    left, top, right, bottom = panel_box(panel)
-    group_w = (right - left) / n_groups
-    bar_w = group_w * 0.7 / n_bars
-    x = int(left + group * group_w + group_w * 0.15 + bar * bar_w + bar_w / 4)
-    color = list(study.GEOMETRY_COLORS["hyperbolic" if bar == 0 else "Euclidean"])
-    ys = [y for y in range(top, bottom + 1) if list(img[y, x]) == color]
-    return (min(ys) if ys else None), top, bottom
+def _bars(ax) -> dict[str, list[tuple[float, float]]]:
+    """``{geometry: [(x centre, height), …]}`` of a panel's bars."""
+    return {c.get_label(): [(p.get_x() + p.get_width() / 2, p.get_height()) for p in c]
+            for c in ax.containers if isinstance(c, BarContainer)}
 
 
-def test_bars_are_as_tall_as_their_values():
-    img = study.draw(ROWS)
-    # success panel: 0..108 %; the hyperbolic E=2 bar reaches 90 %, the Euclidean one 20 %.
-    for group, bar, value, y_hi in ((0, 0, 90, 108), (0, 1, 20, 108), (1, 0, 50, 108), (1, 1, 100, 108)):
-        y, top, bottom = _bar_top(img, 0, group, bar)
-        assert y == pytest.approx(bottom - value / y_hi * (bottom - top), abs=2)
-    # navigation time: axis to 1.15x the longest (20 s); the NaN bar is not drawn.
-    y, top, bottom = _bar_top(img, 1, 0, 1)
-    assert y == pytest.approx(bottom - 20 / 23 * (bottom - top), abs=2)
-    assert _bar_top(img, 1, 1, 1)[0] is None
+def test_bars_are_as_tall_as_their_values_in_groups_of_one_embedding_size():
+    fig = study.figure(ROWS)
+    success, nav = fig.axes
+    assert [t.get_text() for t in success.get_xticklabels()] == ["2", "128"]
+    assert success.get_xlabel() == nav.get_xlabel() == "embedding size E"
+    bars = _bars(success)
+    assert [h for _, h in bars["hyperbolic"]] == pytest.approx([90, 50])
+    assert [h for _, h in bars["Euclidean"]] == pytest.approx([20, 100])
+    # within a group the hyperbolic bar stands left of the Euclidean one, both about its tick
+    (h2, _), (h128, _) = bars["hyperbolic"]
+    (e2, _), (e128, _) = bars["Euclidean"]
+    assert h2 < 0 < e2 < h128 < 1 < e128
+    # navigation time: the NaN bar is not drawn but says n/a; the axis holds the longest, 20 s
+    nav_bars = _bars(nav)
+    assert [h for _, h in nav_bars["hyperbolic"]] == pytest.approx([12, 10])
+    assert [h for _, h in nav_bars["Euclidean"]] == pytest.approx([20])
+    assert nav.get_ylim()[1] == pytest.approx(23)
+    labels = {t.get_text() for t in nav.texts}
+    assert labels == {"12.00", "10.00", "20.00", "n/a"}
+    assert {t.get_text() for t in success.texts} == {"90.0", "50.0", "20.0", "100.0"}
+    # the 95 % interval of each success bar, and a legend naming both geometries
+    (interval_lines,) = [c for c in success.containers if isinstance(c, BarContainer)
+                         and c.get_label() == "hyperbolic"][0].errorbar.lines[2]
+    segments = [sorted(s[:, 1].tolist()) for s in interval_lines.get_segments()]
+    assert segments == [pytest.approx([85, 95]), pytest.approx([45, 55])]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["hyperbolic", "Euclidean"]
+
+
+def test_one_geometry_only_draws_one_bar_per_size():
+    fig = study.figure([r for r in ROWS if r["geometry"] == "hyperbolic"])
+    assert list(_bars(fig.axes[0])) == ["hyperbolic"]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["hyperbolic"]
 
 
 def test_table_orders_by_size_then_geometry_and_rejects_duplicate_bars():
@@ -49,7 +66,7 @@ def test_table_orders_by_size_then_geometry_and_rejects_duplicate_bars():
     assert [ln.split()[0] for ln in lines[2:]] == ["e2", "h2", "e128", "h128"]
     assert "90.0 [85.0, 95.0]" in lines[3] and "n/a" in lines[4]
     with pytest.raises(ValueError, match="'h2' and 'again' are both hyperbolic with E = 2"):
-        study.draw(ROWS + [_row("again", "hyperbolic", 2, 0.1, 1.0)])
+        study.figure(ROWS + [_row("again", "hyperbolic", 2, 0.1, 1.0)])
 
 
 def test_command_evaluates_runs_and_writes_the_chart(tmp_path, scenario_file, capsys):
@@ -65,7 +82,7 @@ def test_command_evaluates_runs_and_writes_the_chart(tmp_path, scenario_file, ca
     text = capsys.readouterr().out
     assert "hyp  " in text and "hyperbolic" in text and "Euclidean" in text and " 8 " in text
     from PIL import Image
-    assert Image.open(out).size[0] > 0
+    assert Image.open(out).size == (1040, 360)
     with pytest.raises(SystemExit):
         study.main(["embedding", str(tmp_path / "nothing"), "--no-progress"])
     assert "neither a run directory" in capsys.readouterr().err

@@ -14,7 +14,7 @@ def test_integration_is_exact_and_state_is_a_copy():
     w = World(np.array([0.3, 0.3]), time_step_s=0.25)
     w.set_state(np.array([[0.1, 0.2], [1.0, -1.0]]))
     v = np.array([[0.3, -0.7], [1e-3, 0.9]])
-    w.integrate(v)
+    w.step(v)
     assert w.position.tolist() == [[0.1 + 0.3 * 0.25, 0.2 + -0.7 * 0.25], [1.0 + 1e-3 * 0.25, -1.0 + 0.9 * 0.25]]
     st = w.state()
     st["position"][0] = 99.0
@@ -24,7 +24,7 @@ def test_integration_is_exact_and_state_is_a_copy():
 def test_pymunk_bodies_follow_the_arrays_lazily():
     w = World(np.array([0.3, 0.2]))
     w.set_state(np.array([[0.0, 0.0], [2.0, 0.0]]))
-    w.integrate(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    w.step(np.array([[1.0, 0.0], [0.0, 0.0]]))
     w.sync()
     assert tuple(w.bodies[0].position) == pytest.approx((0.25, 0.0))
     assert len(w.space.shapes) == 2
@@ -35,10 +35,10 @@ def test_wall_contact_with_swept_circle_and_distance():
     w = World(np.array([0.3]), obstacles=[wall], time_step_s=0.25)
     w.set_state(np.array([[0.0, 0.0]]))
     assert w.obstacle_distance(0) == pytest.approx(0.7)
-    w.integrate(np.array([[1.0, 0.0]]))      # to x = 0.25: 0.45 m of clearance left
+    w.step(np.array([[1.0, 0.0]]))      # to x = 0.25: 0.45 m of clearance left
     assert not w.obstacle_contact_during_step(0)
     w.set_state(np.array([[0.5, 0.0]]))
-    w.integrate(np.array([[1.0, 0.0]]))      # x 0.5 -> 0.75: the circle reaches x = 1.05
+    w.step(np.array([[1.0, 0.0]]))      # x 0.5 -> 0.75: the circle reaches x = 1.05
     assert w.obstacle_contact_during_step(0)
     assert w.obstacle_distance(0) == pytest.approx(-0.05)
 
@@ -46,7 +46,7 @@ def test_wall_contact_with_swept_circle_and_distance():
 def test_jumping_through_a_thin_wall_is_a_contact():
     w = World(np.array([0.05]), obstacles=[[(0.0, -1.0), (0.0, 1.0)]], time_step_s=1.0)
     w.set_state(np.array([[-0.5, 0.0]]))
-    w.integrate(np.array([[1.0, 0.0]]))      # ends at x = +0.5, clear of the wall at both ends
+    w.step(np.array([[1.0, 0.0]]))      # ends at x = +0.5, clear of the wall at both ends
     assert w.obstacle_distance(0) > 0
     assert w.obstacle_contact_during_step(0)
 
@@ -55,7 +55,7 @@ def test_polygon_obstacle_and_starting_inside():
     square = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)]
     w = World(np.array([0.1]), obstacles=[square], time_step_s=0.25)
     w.set_state(np.array([[0.0, 0.0]]))
-    w.integrate(np.array([[0.0, 0.0]]))
+    w.step(np.array([[0.0, 0.0]]))
     assert w.obstacle_contact_during_step(0)
     w.set_state(np.array([[2.0, 0.0]]))
     assert w.obstacle_distance(0) == pytest.approx(1.4)
@@ -93,7 +93,7 @@ def test_convex_polygons_behave_as_pymunk_polys_did():
     rng = np.random.default_rng(0)
     for p0, v in zip(rng.uniform([0.0, -1.0], [7.0, 1.0], (400, 2)), rng.uniform(-1, 1, (400, 2))):
         w.set_state(p0[None])
-        w.integrate(v[None])
+        w.step(v[None])
         ref_d = space.point_query_nearest(tuple(w.position[0]), 1e3, pymunk.ShapeFilter()).distance
         assert w.obstacle_distance(0) == pytest.approx(ref_d - 0.3, abs=1e-9)
         ref_hit = (space.segment_query_first(tuple(p0), tuple(w.position[0]), 0.3,
@@ -107,7 +107,7 @@ def test_overlapping_polygons_mean_their_union():
     w = World(np.array([0.05]), obstacles=[a, b])
     for x, inside in ((0.5, True), (1.5, True), (2.5, True), (3.5, False)):
         w.set_state(np.array([[x, 1.0]]))
-        w.integrate(np.zeros((1, 2)))
+        w.step(np.zeros((1, 2)))
         assert w.obstacle_contact_during_step(0) == inside, x
 
 
@@ -127,26 +127,79 @@ def test_robot_hitting_a_scenario_wall_is_a_collision(scenario_file):
     assert info[ROBOT]["collided_with"] == "obstacle"
 
 
-def test_step_kernel_agrees_with_the_reference_closest_approach():
-    """The env's compiled step (crowdnav_mz._kernels.advance) and World.closest_approach_to
-    compute the same closest approaches; integration agrees bit for bit."""
+def _reference_closest_approach(p_a, v_a, p_b, v_b, dt):
+    """Closest centre distance over [0, dt] under linear relative motion, in numpy (broadcast)."""
+    dp, dv = p_b - p_a, v_b - v_a
+    a = (dv * dv).sum(-1)
+    b = (dp * dv).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(a > 0.0, np.clip(-b / np.where(a > 0.0, a, 1.0), 0.0, dt), 0.0)
+    closest = dp + dv * tau[..., None]
+    return np.sqrt((closest * closest).sum(-1))
+
+
+def test_step_integrates_once_and_measures_the_step():
+    """World.step integrates bit for bit as p + v·dt and returns the robot's closest approaches
+    (those of World.closest_approach_to, and of an independent numpy formula) and the humans'
+    end-of-step gaps; the env's goal distances come from the same positions."""
     from crowdnav_mz import _kernels
 
     rng = np.random.default_rng(0)
     n = 12
     pos = rng.uniform(-4, 4, (n + 1, 2))
     vel = rng.uniform(-1, 1, (n + 1, 2))
+    vel[3] = vel[0]                                   # no relative motion: closest at t
     radius = rng.uniform(0.2, 0.4, n + 1)
     goals = rng.uniform(-4, 4, (n, 2))
-    new_pos = np.empty_like(pos)
-    d_robot, gap, gb, ga = (np.empty(n) for _ in range(4))
-    _kernels.advance(pos, vel, radius, 0.25, np.array([0.0, 4.0]), goals, new_pos, d_robot, gap, gb, ga)
     w = World(radius, time_step_s=0.25)
     w.set_state(pos)
-    w.integrate(vel)
-    assert np.array_equal(new_pos, w.position)
-    assert d_robot == pytest.approx(w.closest_approach_to(0, slice(1, None)), abs=1e-12)
+    d_robot, gap = w.step(vel)
+    assert np.array_equal(w.position, pos + vel * 0.25) and np.array_equal(w.prev_position, pos)
+    assert np.array_equal(w.velocity, vel) and w.velocity is not vel
+    assert np.array_equal(d_robot, w.closest_approach_to(0, slice(1, None)))
+    ref = _reference_closest_approach(pos[0], vel[0], pos[1:], vel[1:], 0.25) - radius[0] - radius[1:]
+    assert d_robot == pytest.approx(ref, abs=1e-12)
+    assert d_robot[2] == pytest.approx(np.hypot(*(pos[3] - pos[0])) - radius[0] - radius[3], abs=1e-15)
     d = np.hypot(*(w.position[1:, None] - w.position[None, 1:]).transpose(2, 0, 1)) \
         - radius[1:, None] - radius[None, 1:]
     np.fill_diagonal(d, np.inf)
     assert gap == pytest.approx(d.min(axis=1), abs=1e-12)
+    gb, ga = np.empty(n), np.empty(n)
+    robot_before, robot_after = _kernels.goal_distances(w.prev_position, w.position,
+                                                        np.array([0.0, 4.0]), goals, gb, ga)
+    assert ga == pytest.approx(np.hypot(*(goals - w.position[1:]).T), abs=1e-15)
+    assert gb == pytest.approx(np.hypot(*(goals - pos[1:]).T), abs=1e-15)
+    assert robot_after == pytest.approx(np.hypot(*(np.array([0.0, 4.0]) - w.position[0])), abs=1e-15)
+    assert robot_before == pytest.approx(np.hypot(*(np.array([0.0, 4.0]) - pos[0])), abs=1e-15)
+    with pytest.raises(ValueError, match="velocity must have shape"):
+        w.step(vel[1:])
+
+
+def test_one_wall_contact_path_for_every_agent():
+    """obstacle_gaps (end of step) and obstacle_contact_during_step (swept) take any agents:
+    a human jumping through a thin wall touched it during the step but does not overlap it at
+    the end; one ending across the wall overlaps it; the sweep includes the end-of-step overlap."""
+    wall = [(0.0, -1.0), (0.0, 1.0)]
+    w = World(np.array([0.3, 0.05, 0.2, 0.1]), obstacles=[wall], time_step_s=1.0)
+    w.set_state(np.array([[-3.0, 0.0], [-0.5, 0.0], [-0.5, 0.5], [2.0, 0.0]]))
+    w.step(np.array([[0.0, 0.0], [1.0, 0.0], [0.4, 0.0], [0.0, 0.0]]))
+    gaps = w.obstacle_gaps()
+    assert gaps == pytest.approx([2.7, 0.45, 0.1 - 0.2, 1.9])
+    assert w.obstacle_gaps(slice(1, None)) == pytest.approx(gaps[1:])
+    assert w.obstacle_distance(2) == pytest.approx(gaps[2])
+    assert w.obstacle_contact_during_step([0, 1, 2, 3]).tolist() == [False, True, True, False]
+    assert w.obstacle_contact_during_step(1) is True
+    free = World(np.array([0.3, 0.3]))
+    assert free.obstacle_gaps().tolist() == [math.inf, math.inf]
+    assert free.obstacle_contact_during_step([0, 1]).tolist() == [False, False]
+
+
+def test_the_env_time_step_is_the_worlds_and_the_scenarios():
+    env = crowdnav_mz.parallel_env("simple", time_step_s=0.1)
+    assert env.dt == env.world.time_step_s == env.scenario.time_step_s == 0.1
+    assert env.crowd_spec().time_step_s == 0.1
+    env.reset(seed=0)
+    env.step({ROBOT: 0, **{a: np.zeros(2) for a in env.human_agents}})
+    assert env.time_s == pytest.approx(0.1)
+    with pytest.raises(AttributeError):
+        env.world.time_step_s = 0.5

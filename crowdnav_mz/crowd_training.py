@@ -1,0 +1,222 @@
+"""Training a crowd model with PPO: the options of ``python -m crowdnav_mz.train_humans``,
+declared once, and the training run (:func:`train`; the command's docstring describes the recipe
+and the files). The learner itself is :mod:`crowdnav_mz.agents.ppo`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crowdnav_mz.cli import option
+from crowdnav_mz.runs import Run, check_resume_options
+
+PROG = "python -m crowdnav_mz.train_humans"
+
+TRAIN_FIELDS = ["update", "agent_steps", "episodes", "goal_rate", "collision_rate",
+                "wall_hit_rate", "return", "policy_loss", "value_loss", "entropy", "approx_kl",
+                "clip_fraction", "std", "rollout_s", "learn_s", "wall_s"]
+VAL_FIELDS = ["update", "agent_steps", "goal_rate", "collision_rate", "wall_hit_rate",
+              "success_rate", "time_to_goal_s", "score", "best", "wall_s"]
+
+
+def _override(text: str) -> tuple[str, Any]:
+    """``--set TABLE__KEY=VALUE``: the key and the value (JSON, else the text)."""
+    key, sep, value = text.partition("=")
+    if not sep or "__" not in key:
+        raise argparse.ArgumentTypeError(f"an override is table__key=value, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+@dataclass
+class Options:
+    """Command-line options of the crowd trainer (also usable from Python: ``train(Options(...))``)."""
+
+    scenario: str = option("complex", "scenario name or .toml path, or several comma-separated (one"
+                                      " policy for all, each update collects a rollout in each;"
+                                      " default complex)")
+    updates: int = option(300, "PPO updates in total")
+    num_envs: int = option(16, "environment copies (rows = copies × humans)")
+    num_cpus: int = option(0, "processes for the copies (0 or 1: in this process)")
+    rollout: int = option(128, "steps per rollout")
+    epochs: int = option(4, "PPO epochs per update")
+    minibatches: int = option(4, "minibatches per epoch")
+    lr: float = option(3e-4, "Adam learning rate")
+    gamma: float = option(0.99, "discount per step")
+    gae_lambda: float = option(0.95, "GAE lambda")
+    clip: float = option(0.2, "PPO ratio clip")
+    value_coef: float = 0.5
+    entropy_coef: float = option(0.0, "entropy bonus weight")
+    max_grad_norm: float = 0.5
+    hidden: int = option(64, "hidden width of the networks")
+    collision_reward: float | None = option(
+        -1.0, "the humans' reward on each step they overlap someone while training (default -1.0;"
+              " the scenario's weight, the robot's, is -0.25; a --set reward__collision=... wins)")
+    seed: int = option(0, "seed of the whole run")
+    validate_every: int = option(25, "updates between validations")
+    val_episodes: int = option(30, "validation episodes")
+    checkpoint_every: int = option(5, "updates between last.pt/resume.pt checkpoints")
+    overrides: dict[str, Any] = option(
+        {}, "scenario override, e.g. reward__collision=-0.5 (repeatable)", flag="--set",
+        cli_default=[], action="append", type=_override, metavar="TABLE__KEY=VALUE")
+    out: str = option("runs/humans", "output directory (default runs/humans-<scenario>-seed<seed>)",
+                      cli_default=None)
+    resume: bool = option(False, "continue the run in --out from its last checkpoint")
+    threads: int = option(1, "torch CPU threads")
+    progress: bool = option(True, "no progress bar", flag="--no-progress")
+
+
+NOT_RUN_OPTIONS = ("resume", "updates", "progress", "out", "num_cpus")
+"""Options that do not change what a run computes: left out of its saved configuration, so a
+resume may change them."""
+
+
+def default_out(o: Options) -> str:
+    """The run directory of ``o`` when ``--out`` is not given."""
+    return f"runs/humans-{'-'.join(Path(x).stem for x in o.scenario.split(','))}-seed{o.seed}"
+
+
+def _check(o: Options) -> None:
+    """``ValueError`` naming the first option out of its range."""
+    ints = {"updates": 1, "num_envs": 1, "num_cpus": 0, "rollout": 1, "epochs": 1,
+            "minibatches": 1, "hidden": 1, "seed": 0, "validate_every": 1, "val_episodes": 1,
+            "checkpoint_every": 1, "threads": 1}
+    for name, low in ints.items():
+        v = getattr(o, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+    for name in ("lr", "gamma", "gae_lambda", "clip", "value_coef", "entropy_coef", "max_grad_norm"):
+        v = getattr(o, name)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    if not 0 < o.gamma <= 1 or not 0 <= o.gae_lambda <= 1:
+        raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1]; got {o.gamma}, {o.gae_lambda}")
+    if o.lr <= 0:
+        raise ValueError(f"lr must be > 0, got {o.lr}")
+    c = o.collision_reward
+    if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))
+                          or not math.isfinite(c) or c > 0):
+        raise ValueError(f"collision_reward must be a finite number <= 0 (or None), got {c!r}")
+
+
+def scenario_overrides(o: Options) -> dict[str, Any]:
+    """The scenario overrides of the training env: the collision weight, then ``o.overrides``
+    (a ``reward__collision`` among them wins)."""
+    extra = {} if o.collision_reward is None else {"reward__collision": float(o.collision_reward)}
+    return {**extra, **o.overrides}
+
+
+def scenario_names(o: Options) -> list[str]:
+    """The run's scenarios (``--scenario a,b,c``)."""
+    names = [x.strip() for x in str(o.scenario).split(",")]
+    if not all(names) or len(set(names)) != len(names):
+        raise ValueError(f"--scenario {o.scenario!r}: give distinct, non-empty names separated by commas")
+    return names
+
+
+def train(o: Options) -> dict[str, Any]:
+    """Run (or resume) a crowd-training run; returns the final summary."""
+    import torch
+
+    from crowdnav_mz.agents.ppo import checkpoint_dict, collect, ppo_update
+    from crowdnav_mz.datafiles import CROWD_RESUME_FORMAT
+    from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
+    from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
+    from crowdnav_mz.scenario import load_scenario
+
+    _check(o)
+    torch.set_num_threads(o.threads)
+    scenarios = [load_scenario(n, **scenario_overrides(o)) for n in scenario_names(o)]
+    label = ",".join(sc.name for sc in scenarios)
+    run_config = {k: v for k, v in asdict(o).items() if k not in NOT_RUN_OPTIONS}
+    with Run(o.out, o.resume, unit="update", total=o.updates, made="made",
+             resume_format=CROWD_RESUME_FORMAT, run_config=run_config, best_key="best_score",
+             validate_every=o.validate_every, checkpoint_every=o.checkpoint_every,
+             progress=o.progress) as run:
+        torch.manual_seed(o.seed)
+        net = CrowdPolicyNet(hidden=o.hidden)
+        optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
+        agent_steps = 0
+        st = run.load()
+        if st is not None:
+            check_resume_options(st["run_config"], run_config, run.out)
+            net.load_state_dict(st["net"])
+            optimizer.load_state_dict(st["optimizer"])
+            agent_steps = st["agent_steps"]
+        run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train crowd on {label}")
+        run.write_config({"options": run_config,
+                          "parameters": sum(p.numel() for p in net.parameters())})
+        vecs = [make_vec_env(sc, o.num_envs, o.num_cpus, split="train") for sc in scenarios]
+        run.close_at_end(*vecs)
+        walls = [sc.wall_segments().astype(np.float32) for sc in scenarios]
+        config = {"hidden": o.hidden, "seed": o.seed, "num_envs": o.num_envs, "rollout": o.rollout,
+                  "overrides": scenario_overrides(o)}
+        for update in range(run.start, o.updates):
+            # Every random draw of an update comes from a generator of (seed, update): a resumed
+            # run redraws exactly what an unbroken one would.
+            gen = np.random.default_rng(np.random.SeedSequence([o.seed, update, 0x50]))
+            torch.manual_seed(int(gen.integers(2**62)))
+            t_roll = time.perf_counter()
+            batches = [collect(v, net, o, update, gen, w, i)
+                       for i, (v, w) in enumerate(zip(vecs, walls))]
+            t_learn = time.perf_counter()
+            losses = ppo_update(net, optimizer, batches, o, gen)
+            bad = [k for k, v in losses.items() if not math.isfinite(v)]
+            if bad:
+                raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"
+                                         f" last checkpoint in {str(run.out)!r} is from before it")
+            done = update + 1
+            stats = _pool_stats([b["stats"] for b in batches])
+            agent_steps += stats["agent_steps"]
+            row = {"update": done, "agent_steps": agent_steps, "episodes": stats["humans_done"],
+                   "goal_rate": stats["goal_rate"], "collision_rate": stats["collision_rate"],
+                   "wall_hit_rate": stats["wall_hit_rate"], "return": stats["return"], **losses,
+                   "std": float(net.log_std.detach().exp()), "rollout_s": t_learn - t_roll,
+                   "learn_s": time.perf_counter() - t_learn, "wall_s": run.elapsed()}
+            run.log(row, {"charts/goal_rate": row["goal_rate"],
+                          "charts/collision_rate": row["collision_rate"],
+                          "charts/return": row["return"], "charts/std": row["std"],
+                          **{f"losses/{k}": v for k, v in losses.items()}},
+                    {"goal": f"{row['goal_rate']:.2f}", "coll": f"{row['collision_rate']:.2f}",
+                     "ret": f"{row['return']:.2f}"})
+            if run.validation_due(done):
+                crowd = Learned.from_weights(net.actor.state_dict())
+                per = [evaluate_crowd(crowd, sc, episodes=o.val_episodes, split="val")
+                       for sc in scenarios]
+                metrics = {k: float(np.mean([x[k] for x in per]))
+                           for k in ("goal_rate", "collision_rate", "wall_hit_rate",
+                                     "success_rate", "time_to_goal_s")}
+                score = metrics["goal_rate"] - metrics["collision_rate"] - metrics["wall_hit_rate"]
+                if run.validated(done, score, metrics, agent_steps=agent_steps, score=score):
+                    run.save("best.pt", checkpoint_dict(net, label, done, agent_steps,
+                                                        {"validation": metrics}, config))
+            if run.checkpoint_due(done):
+                run.save("last.pt", checkpoint_dict(net, label, done, agent_steps,
+                                                    {"validation": run.last_validation}, config))
+                run.checkpoint(done, {"agent_steps": agent_steps, "net": net.state_dict(),
+                                      "optimizer": optimizer.state_dict()})
+    return {"updates": o.updates, "agent_steps": agent_steps, "best_validation_score": run.best,
+            "validation": run.last_validation, "wall_s": run.elapsed(), "out": str(run.out)}
+
+
+def _pool_stats(stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rollout statistics of several scenarios pooled over their humans."""
+    done = sum(s["humans_done"] for s in stats)
+
+    def pooled(key: str) -> float:
+        if not done:
+            return math.nan
+        return sum(s[key] * s["humans_done"] for s in stats if s["humans_done"]) / done
+
+    return {"humans_done": done, "agent_steps": sum(s["agent_steps"] for s in stats),
+            **{k: pooled(k) for k in ("goal_rate", "collision_rate", "wall_hit_rate", "return")}}

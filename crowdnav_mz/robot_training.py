@@ -1,0 +1,329 @@
+"""Training a robot with D3QN: the options of ``python -m crowdnav_mz.train``, declared once, and
+the training run (:func:`train`; the command's docstring describes the recipe and the files).
+
+:class:`Options` is the one declaration of the trainer's options: its fields carry the help
+texts and flags the command's parser is built from (:mod:`crowdnav_mz.cli`), and
+:func:`command_line` writes the shortest command that trains a run of given options, as the
+shipped robots' manifests record it; :func:`saved_options` reads the options a run saved,
+those of runs from before an option existed included (:data:`LEGACY_OPTIONS`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from crowdnav_mz import cli
+from crowdnav_mz.cli import option
+from crowdnav_mz.runs import Run, check_resume_options
+from crowdnav_mz.spaces import N_ACTIONS
+
+PROG = "python -m crowdnav_mz.train"
+
+TRAIN_FIELDS = ["episode", "seed", "event", "steps", "time_s", "return", "epsilon", "success_rate_100",
+                "intrinsic_reward", "td", "td_simulated", "predictor", "curiosity", "buffer",
+                "updates", "act_s", "learn_s", "wall_s"]
+VAL_FIELDS = ["episode", "success_rate", "collision_rate", "timeout_rate", "navigation_time_s",
+              "average_return", "best", "wall_s"]
+
+_FADE = (3000, 6000)
+
+
+@dataclass
+class Options:
+    """Command-line options of the trainer (also usable from Python: ``train(Options(...))``)."""
+
+    scenario: str = option("complex", "scenario name or .toml path (default complex)")
+    agent: str = option("hyp2nav", "hyp2nav: HyperPlanner head; sgd3qn: Euclidean head",
+                        choices=["hyp2nav", "sgd3qn"])
+    embedding_dim: int | None = option(
+        None, "embedding size E of the head (default: 2 for hyp2nav; for sgd3qn SG-D3QN's own"
+              " 128-wide dueling head unless given)", type=int)
+    curiosity: str = option("hyper", "exploration: HyperCuriosity, ICM, RE3 or none (epsilon-greedy)",
+                            choices=["hyper", "icm", "re3", "none"])
+    curvature: float = option(1.0, "curvature c of the ball")
+    humans: str | None = option(
+        None, "crowd policy (a registered name or package.module:Class; default: the scenario's)")
+    episodes: int = option(10_000, "training episodes in total")
+    seed: int = option(0, "seed of the whole run")
+    out: str = option("runs/hyp2nav", "output directory (default runs/<scenario>-<agent>-<seed>)",
+                      cli_default=None)
+    resume: bool = option(False, "continue the run in --out from its last checkpoint")
+    validate_every: int = option(500, "episodes between validations")
+    val_episodes: int = option(100, "validation episodes")
+    checkpoint_every: int = option(100, "episodes between last.pt/resume.pt checkpoints")
+    batches_per_episode: int = option(50, "gradient steps per episode")
+    batch_size: int = option(100, "transitions per batch")
+    buffer_size: int = option(100_000, "replay capacity")
+    target_update_episodes: int = option(500, "episodes between hard target-network updates",
+                                         flag="--target-update")
+    lr: float = option(1e-3, "Adam learning rate of Q and the predictor")
+    centre_intrinsic: bool = option(
+        True, "subtract the batch's mean intrinsic reward before it enters the TD targets (default"
+              " on; --no-centre-intrinsic is the reference's raw bonus, which makes hovering short"
+              " of the goal pay once it grows)")
+    intrinsic_cap: float | None = option(
+        None, "scale the intrinsic rewards so that their running mean is at most C per step"
+              " (default: no cap, the reference's scale)", type=float, metavar="C")
+    intrinsic_fade: tuple[int, int] | None = option(
+        _FADE, "weight the intrinsic rewards 1 up to episode START, falling linearly to 0 at"
+               f" episode END (default {_FADE[0]} {_FADE[1]}: runs of at most {_FADE[0]} episodes"
+               " never fade)", type=int, nargs=2, metavar=("START", "END"),
+        off=("--no-intrinsic-fade", "keep the intrinsic rewards' weight at 1 throughout (the"
+                                    " reference's recipe, and this trainer's before the fade"
+                                    " became the default)"))
+    timeouts: str = option(
+        "truncate", "how a timed-out episode's last transition enters the replay: 'truncate'"
+                    " bootstraps it (default), 'terminal' stores it as terminal (its step reward,"
+                    " no bootstrap, no time-out penalty) as the reference's trainer does, so"
+                    " hovering short of the goal until the time-out is worth nothing",
+        choices=["truncate", "terminal"])
+    threads: int = option(
+        2, "CPU threads: 2 or more run the curiosity and predictor parts of each gradient step"
+           " beside the Q part, each with threads // 2 torch threads (the same results as 1)")
+    compile: bool = option(
+        True, "run the training step and the planner through torch.compile (default on; the"
+              " first episodes wait about a minute for it)")
+    progress: bool = option(True, "no progress bar", flag="--no-progress")
+
+
+NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile")
+"""Options that do not change what a run computes: left out of its saved configuration, so a
+resume may change them."""
+
+LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_fade": None,
+                  "timeouts": "truncate"}
+"""What runs started before an option existed trained with: the option's value for them."""
+
+
+def default_out(o: Options) -> str:
+    """The run directory of ``o`` when ``--out`` is not given."""
+    return f"runs/{Path(o.scenario).stem}-{o.agent}-{o.curiosity}-seed{o.seed}"
+
+
+def saved_options(options: Mapping[str, Any], **values: Any) -> Options:
+    """The :class:`Options` of a run from the options its ``config.json`` (or ``resume.pt``)
+    saved, with :data:`LEGACY_OPTIONS` where it has none and ``values`` (``episodes``, ``out``,
+    which a run does not save) added."""
+    known = {f.name for f in fields(Options)}
+    saved = {k: v for k, v in {**LEGACY_OPTIONS, **options}.items() if k in known}
+    if saved.get("intrinsic_fade") is not None:
+        saved["intrinsic_fade"] = tuple(saved["intrinsic_fade"])
+    return Options(**{**saved, **values})
+
+
+def command_line(o: Options) -> str:
+    """The shortest command that trains the run of ``o`` (``--resume`` left out)."""
+    return cli.command_line(PROG, o, skip=("resume",))
+
+
+def _git_commit() -> str:
+    """The commit of the code that trains (``+uncommitted changes`` if tracked files differ), or
+    ``"unknown"`` outside a git checkout."""
+    repo = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+uncommitted changes" if dirty else "")
+
+
+def _commits(run: Run) -> list[dict[str, Any]]:
+    """The commits that trained the run, each with the episode it took over from: those of its
+    ``config.json`` and, if another, this one from the run's first episode now."""
+    commits = []
+    if run.start > 0 and (run.out / "config.json").exists():
+        commits = json.loads((run.out / "config.json").read_text()).get("commits", [])
+    commit = _git_commit()
+    if not commits or commits[-1]["commit"] != commit:
+        commits.append({"commit": commit, "from_episode": run.start})
+    return commits
+
+
+def _episode_seed(seed: int, episode: int) -> int:
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def _model_config(o: Options):
+    from crowdnav_mz.agents.networks import ModelConfig
+
+    e = o.embedding_dim
+    if e is None and o.agent == "hyp2nav":
+        e = 2
+    return ModelConfig(agent=o.agent, embedding_dim=e, curiosity=o.curiosity, curvature=o.curvature)
+
+
+def _check_options(o: Options) -> None:
+    for name in ("episodes", "validate_every", "val_episodes", "checkpoint_every", "threads"):
+        v = getattr(o, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {v!r}")
+    if o.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {o.seed}")
+    if o.timeouts not in ("truncate", "terminal"):
+        raise ValueError(f"--timeouts must be 'truncate' or 'terminal', got {o.timeouts!r}")
+
+
+def _label(mc) -> str:
+    head = f"E={mc.embedding_dim}" if mc.embedding_dim else "dueling-128"
+    return f"{mc.agent}({head}, curiosity={mc.curiosity})"
+
+
+def _upgrade(saved: dict[str, Any], o: Options, train_keys: set[str]) -> None:
+    """Bring a resumed run's saved configuration to today's keys (:data:`LEGACY_OPTIONS`), and
+    let it switch between 1, 2 and 3 threads (one torch thread per half: the same arithmetic)."""
+    for k, v in LEGACY_OPTIONS.items():
+        saved["options"].setdefault(k, v)
+        if k in train_keys:
+            saved["train"].setdefault(k, v)
+    if saved["options"].get("threads") in (1, 2, 3) and o.threads in (1, 2, 3):
+        saved["options"]["threads"] = o.threads
+
+
+def train(o: Options) -> dict[str, Any]:
+    """Run (or resume) a training run; returns the final summary."""
+    import torch
+
+    from crowdnav_mz.agents.checkpoint import (RESUME_FORMAT, as_arrays, as_tensors,
+                                               checkpoint_dict)
+    from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
+    from crowdnav_mz.evaluation import run_episodes
+    from crowdnav_mz.metrics import step_discount, summarize
+    from crowdnav_mz.scenario import load_scenario, scenario_to_dict
+    from crowdnav_mz.wrappers import RobotEnv
+
+    _check_options(o)
+    torch.set_num_threads(max(1, o.threads // 2))
+    scenario = load_scenario(o.scenario)
+    if scenario.robot.kinematics != "unicycle":
+        raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {scenario.name!r}"
+                         f" has {scenario.robot.kinematics!r} (override with robot__kinematics)")
+    mc = _model_config(o)
+    tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
+                     buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
+                     lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
+                     intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade)
+    run_config = {"options": {k: v for k, v in asdict(o).items() if k not in NOT_RUN_OPTIONS},
+                  "model": mc.to_dict(), "train": asdict(tc)}
+    with Run(o.out, o.resume, unit="episode", total=o.episodes, made="trained",
+             resume_format=RESUME_FORMAT, run_config=run_config, best_key="best_return",
+             validate_every=o.validate_every, checkpoint_every=o.checkpoint_every,
+             progress=o.progress) as run:
+        torch.manual_seed(o.seed)
+        learner = D3QNLearner(mc, tc, time_step_s=scenario.time_step_s,
+                              v_pref=scenario.robot.v_pref_mps, reward_weights=scenario.reward)
+        learner.parallel = o.threads >= 2
+        if o.compile:
+            learner.compile()
+        env = RobotEnv(scenario, humans=o.humans, split="train")
+        run.close_at_end(env)
+        buffer = ReplayBuffer(tc.buffer_size, env.observation_space.shape[0])
+        rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xD3]))
+        recent: deque[int] = deque(maxlen=100)
+        st = run.load()
+        if st is not None:
+            _upgrade(st["run_config"], o, {f.name for f in fields(TrainConfig)})
+            try:
+                check_resume_options(st["run_config"], run_config, run.out, "options",
+                                     "model/train config")
+            except ValueError as exc:
+                if st["run_config"]["options"]["intrinsic_fade"] is None and o.intrinsic_fade is not None:
+                    raise ValueError(f"{exc} (this run has no intrinsic fade: resume it with"
+                                     " --no-intrinsic-fade)") from None
+                raise
+            learner.load_training_state(st["learner"])
+            buffer = ReplayBuffer.from_state_dict(as_arrays(st["buffer"]))
+            rng.bit_generator.state = st["rng"]
+            torch.set_rng_state(st["torch_rng"])
+            recent.extend(st["recent"])
+        label = _label(mc)
+        run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train {label} on {scenario.name}")
+        run.write_config({**run_config, "label": label, "parameters": learner.parameter_counts(),
+                          "commits": _commits(run)})
+        scenario_dict = scenario_to_dict(scenario)
+        gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)
+        terminal_timeouts = o.timeouts == "terminal"
+        robot = D3QNRobot(learner, label)
+        for episode in range(run.start, o.episodes):
+            seed = _episode_seed(o.seed, episode)
+            eps = tc.epsilon(episode, mc.curiosity)
+            t_act = time.perf_counter()
+            obs, _ = env.reset(seed=seed)
+            ret, steps, disc = 0.0, 0, 1.0
+            while True:
+                if eps > 0 and rng.random() < eps:
+                    action = int(rng.integers(N_ACTIONS))
+                else:
+                    action = robot.act(obs)
+                next_obs, reward, terminated, truncated, info = env.step(action)
+                buffer.add(obs, action, reward, terminated or (terminal_timeouts and truncated), next_obs)
+                ret += disc * reward
+                disc *= gamma
+                steps += 1
+                obs = next_obs
+                if terminated or truncated:
+                    break
+            t_learn = time.perf_counter()
+            recent.append(info["event"] == "success")
+            losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
+                      "curiosity": math.nan, "intrinsic_reward": math.nan}
+            learner.intrinsic_weight = tc.intrinsic_weight(episode + 1)
+            if buffer.size >= tc.batch_size:
+                acc = {k: 0.0 for k in losses}
+                for _ in range(tc.batches_per_episode):
+                    for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
+                        acc[k] += v
+                losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
+                bad = [k for k, v in losses.items() if not math.isfinite(v)]
+                if bad:
+                    raise FloatingPointError(
+                        f"episode {episode + 1}: non-finite {', '.join(bad)} during training; the"
+                        f" last checkpoint in {str(run.out)!r} is from before it")
+            t_end = time.perf_counter()
+            done = episode + 1
+            if done % tc.target_update_episodes == 0:
+                learner.update_target()
+            row = {"episode": done, "seed": seed, "event": info["event"], "steps": steps,
+                   "time_s": info["time_s"], "return": ret, "epsilon": eps,
+                   "success_rate_100": sum(recent) / len(recent), "buffer": buffer.size,
+                   "updates": learner.updates, "act_s": t_learn - t_act,
+                   "learn_s": t_end - t_learn, "wall_s": run.elapsed(), **losses}
+            run.log(row, {"charts/return": ret, "charts/success_rate_100": row["success_rate_100"],
+                          "charts/epsilon": eps, "charts/episode_time_s": info["time_s"],
+                          "charts/intrinsic_reward": losses["intrinsic_reward"],
+                          "losses/td": losses["td"], "losses/td_simulated": losses["td_simulated"],
+                          "losses/predictor": losses["predictor"],
+                          "losses/curiosity": losses["curiosity"]},
+                    {"success": f"{row['success_rate_100']:.2f}", "ret": f"{ret:.3f}",
+                     "r_int": f"{losses['intrinsic_reward']:.3g}"})
+            if run.validation_due(done):
+                records = run_episodes(robot, scenario, o.humans, o.val_episodes, 0, split="val",
+                                       progress=False)
+                s = summarize(records, gamma, scenario.reward.discomfort_dist_m)
+                metrics = {k: s[k] for k in ("success_rate", "collision_rate", "timeout_rate",
+                                             "navigation_time_s", "average_return")}
+                if run.validated(done, s["average_return"], metrics):
+                    run.save("best.pt", checkpoint_dict(learner, label=label, scenario=scenario_dict,
+                                                        episode=done, metrics={"validation": metrics}))
+            if run.checkpoint_due(done):
+                run.save("last.pt", checkpoint_dict(learner, label=label, scenario=scenario_dict,
+                                                    episode=done,
+                                                    metrics={"validation": run.last_validation}))
+                run.checkpoint(done, {"learner": learner.training_state(),
+                                      "buffer": as_tensors(buffer.state_dict()),
+                                      "rng": rng.bit_generator.state,
+                                      "torch_rng": torch.get_rng_state(), "recent": list(recent)})
+    return {"episodes": o.episodes, "best_validation_return": run.best,
+            "validation": run.last_validation, "wall_s": run.elapsed(),
+            "parameters": learner.parameter_counts(), "out": str(run.out)}
