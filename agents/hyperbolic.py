@@ -46,21 +46,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = [
-    "ARTANH_CLAMP",
-    "BALL_EPS",
-    "MAX_COMPONENT",
-    "MIN_DENOM",
-    "MIN_NORM",
-    "HypLinear",
-    "dist",
-    "expmap0",
-    "hyp_relu",
-    "logmap0",
-    "mobius_add",
-    "mobius_matvec",
-    "project",
-]
+__all__ = ["ARTANH_CLAMP", "BALL_EPS", "MAX_COMPONENT", "MIN_DENOM", "MIN_NORM", "HypLinear", "dist",
+           "expmap0", "hyp_relu", "logmap0", "mobius_add", "mobius_matvec", "project"]
 
 Curvature = float | Tensor
 

@@ -266,10 +266,6 @@ class QNetwork(nn.Module):
     def forward(self, obs: Tensor) -> Tensor:
         return self.head(self.encoder.embed(obs))
 
-    def embedding(self, obs: Tensor) -> Tensor:
-        """The head's embedding (for Hyp²Nav: the point of the ball)."""
-        return self.head.embed(self.encoder.embed(obs))
-
 
 class StatePredictor(nn.Module):
     """Next human states ``(B, n, 5)`` in the *current* observation frame, from the current

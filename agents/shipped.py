@@ -1,10 +1,6 @@
-"""Trained robots that ship with the suite, by name: the files in ``crowdnav_mz/agents/pretrained/``.
-
-Each is a small robot checkpoint (:mod:`crowdnav_mz.agents.checkpoint`, without the curiosity
-module's weights: a robot acts with its Q network and state predictor only) with a manifest in
-its metrics (``python -m crowdnav_mz.pretrained`` describes it, and writes new ones).
-:func:`available` lists the names, :func:`path` finds a file, :func:`manifest` reads one's
-manifest; :func:`crowdnav_mz.agents.checkpoint.load_robot` (``pretrained=NAME``) loads the robot.
+"""Trained robots that ship with the suite, by name: the files in ``crowdnav_mz/agents/pretrained/``
+(what they hold: :mod:`crowdnav_mz.pretrained`). :func:`crowdnav_mz.agents.checkpoint.load_robot`
+(``pretrained=NAME``) loads one.
 """
 
 from __future__ import annotations

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium
+
 from crowdnav_mz import policies
 from crowdnav_mz.env import CrowdNavParallelEnv
 from crowdnav_mz.scenario import Scenario, ScenarioError, available_scenarios, load_scenario
@@ -50,15 +52,8 @@ def make_robot_env(scenario: str | Scenario = "complex", humans: Any = None, **o
 ROBOT_ENV_ID = "crowdnav_mz/CrowdNav-v0"
 """Gymnasium id of the single-robot view: ``gymnasium.make(ROBOT_ENV_ID, scenario="simple")``."""
 
-
-def _register_gymnasium() -> None:
-    import gymnasium
-
-    if ROBOT_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv")
-
-
-_register_gymnasium()
+if ROBOT_ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv")
 
 __all__ = ["ROBOT_ENV_ID", "CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios", "env",
            "load_scenario", "make_robot_env", "parallel_env", "policies", "raw_env"]

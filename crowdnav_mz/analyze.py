@@ -184,14 +184,6 @@ def scatter_figure(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str
     return fig
 
 
-def scatter_png(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], path: str,
-                title: str) -> None:
-    """:func:`scatter_figure` written as a PNG to ``path`` (atomically)."""
-    from crowdnav_mz.files import write_png
-
-    write_png(scatter_figure(x, y, labels, title), path)
-
-
 GOAL_BANDS_M = (0.6, 1.5, 4.0)
 
 
@@ -276,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _radius_main(a: argparse.Namespace) -> int:
     from crowdnav_mz.agents.checkpoint import load_robot
+    from crowdnav_mz.files import write_json_atomic, write_png
 
     if a.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
@@ -296,12 +289,10 @@ def _radius_main(a: argparse.Namespace) -> int:
         order = np.argsort(data["radius"])
         picks = [int(order[0]), int(order[len(order) // 2]), int(order[-1])]
         labels = [(i, f"seed {int(data['seed'][i])}, t={data['time_s'][i]:.2f} s") for i in picks]
-        scatter_png(data["attention_to_others"], data["radius"], labels, a.out,
-                    f"r = {stats['pearson']:.2f}, rho = {stats['spearman']:.2f} ({stats['n']} steps)")
+        title = f"r = {stats['pearson']:.2f}, rho = {stats['spearman']:.2f} ({stats['n']} steps)"
+        write_png(scatter_figure(data["attention_to_others"], data["radius"], labels, title), a.out)
         print(f"wrote {a.out}", file=sys.stderr)
     if a.json:
-        from crowdnav_mz.files import write_json_atomic
-
         write_json_atomic(a.json, {**stats, "samples": {k: v.tolist() for k, v in data.items()}})
     return 0
 

@@ -13,8 +13,6 @@ given) and anything else argparse needs. :func:`add_options` adds them to a pars
 order), :func:`options_from_args` builds the dataclass from the parsed arguments, and
 :func:`command_line` writes the shortest command line that gives a dataclass's values. A field
 made without :func:`option` is not on the command line.
-
-Imports nothing of the project.
 """
 
 from __future__ import annotations

@@ -216,13 +216,11 @@ class CrowdNavParallelEnv(ParallelEnv):
         self.robot_goal = np.array(s.robot.goal, dtype=np.float64)
         self.human_goals = np.zeros((n, 2))
 
-        if self.kinematics == "unicycle":
-            self._action_angle, self._action_speed = unicycle_actions(self.robot_v_pref)
-        elif self.kinematics == "holonomic":
-            self._action_angle, self._action_speed = holonomic_actions(self.robot_v_pref)
         if self.kinematics == "velocity":
             robot_action = spaces.Box(-self.robot_v_pref, self.robot_v_pref, (2,), np.float32)
         else:
+            table = unicycle_actions if self.kinematics == "unicycle" else holonomic_actions
+            self._action_angle, self._action_speed = table(self.robot_v_pref)
             robot_action = spaces.Discrete(N_ACTIONS)
         self.robot_obs_dim = robot_obs_dim(n)
         self.human_obs_dim = human_obs_dim(n)
@@ -457,7 +455,7 @@ class CrowdNavParallelEnv(ParallelEnv):
     def _robot_velocity(self, action: Any) -> tuple[np.ndarray, float, bool]:
         heading = float(self.world.heading[0])
         if self.kinematics == "velocity":
-            v = _velocity_action(action, ROBOT, self.robot_v_pref)
+            v = velocity_action(action, ROBOT, self.robot_v_pref)
             # The action is in the observation frame: rotate it into the world.
             _, rot = self.robot_frame()
             c, s_ = math.cos(rot), math.sin(rot)
@@ -489,12 +487,12 @@ class CrowdNavParallelEnv(ParallelEnv):
             v = None
         if v is None or v.shape != (self.n_humans, 2):
             for i, a in enumerate(self.human_agents):
-                _velocity_action(actions[a], a, self._human_space_v[i])
+                velocity_action(actions[a], a, self._human_space_v[i])
             raise AssertionError("unreachable: a malformed human action passed validation")
         bad = _k.first_bad_velocity(v, self._human_box_limit)
         if bad >= 0:
             a = self.human_agents[bad]
-            _velocity_action(actions[a], a, self._human_space_v[bad])
+            velocity_action(actions[a], a, self._human_space_v[bad])
         _k.limit_speed(v, self.human_v_pref)
         return v
 
@@ -550,8 +548,12 @@ class CrowdNavParallelEnv(ParallelEnv):
             self._window = None
 
 
-def _velocity_action(action: Any, agent: str, v_pref: float) -> np.ndarray:
-    """Validate a velocity action against ``Box(-v_pref, v_pref, (2,))``; return it as float64."""
+def velocity_action(action: Any, agent: str, v_pref: float, bound: str = " (v_pref)"
+                     ) -> np.ndarray:
+    """A velocity action checked against ``Box(-v_pref, v_pref, (2,))`` (with
+    :data:`SPEED_TOLERANCE`), as float64; ``ValueError`` naming ``agent`` and the value for a
+    wrong shape, a non-finite value or a component beyond the bound (``bound`` names it in the
+    message). The crowd's env checks its humans' actions with it too."""
     try:
         v = np.asarray(action, dtype=np.float64)
     except (ValueError, TypeError):
@@ -563,7 +565,7 @@ def _velocity_action(action: Any, agent: str, v_pref: float) -> np.ndarray:
         raise ValueError(f"action for {agent} is not finite: {action!r}")
     if np.any(np.abs(v) > v_pref * (1 + SPEED_TOLERANCE)):
         raise ValueError(f"action for {agent} is outside its space: {v.tolist()} has a component"
-                         f" beyond ±{v_pref} m/s (v_pref)")
+                         f" beyond ±{v_pref} m/s{bound}")
     return v
 
 

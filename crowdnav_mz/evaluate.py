@@ -29,13 +29,11 @@ import argparse
 
 from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
-from crowdnav_mz.evaluation import (ROBOT_METHODS, ROBOTS, episode_trajectory, evaluate,
-                                    format_summary, format_table, make_robot, progress_bar,
-                                    run_episodes)
+from crowdnav_mz.evaluation import (episode_trajectory, evaluate, format_summary, format_table,
+                                    make_robot, run_episodes)
 from crowdnav_mz.files import write_atomically, write_json_atomic
 
-__all__ = ["ROBOTS", "ROBOT_METHODS", "episode_trajectory", "evaluate", "format_summary",
-           "format_table", "main", "make_robot", "progress_bar", "run_episodes", "write_json_atomic"]
+__all__ = ["episode_trajectory", "evaluate", "main", "make_robot", "run_episodes"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,8 +9,6 @@ temporary file is created) — nothing reads or changes the process-wide umask, 
 with other threads creating files. Temporary files are named ``.<name>.<random>.tmp``; one left
 by a killed write is removed when its run resumes
 (:func:`crowdnav_mz.runs.remove_stale_temporaries`).
-
-Imports nothing of the project.
 """
 
 from __future__ import annotations

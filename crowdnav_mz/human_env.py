@@ -72,7 +72,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from crowdnav_mz.env import ROBOT, SPEED_TOLERANCE, CrowdNavParallelEnv
+from crowdnav_mz.env import ROBOT, CrowdNavParallelEnv, velocity_action
 from crowdnav_mz.spaces import STOP_ACTION, CrowdSpec
 
 PARKED_ROBOT = (1.0e4, 1.0e4)
@@ -196,17 +196,7 @@ class HumanCrowdEnv(ParallelEnv):
 
 
 def _limited_velocity(action: Any, agent: str, v_max: float, v_pref: float) -> np.ndarray:
-    try:
-        v = np.asarray(action, dtype=np.float64)
-    except (ValueError, TypeError):
-        raise ValueError(f"action for {agent} must be a (vx, vy) velocity, got {action!r}") from None
-    if v.shape != (2,):
-        raise ValueError(f"action for {agent} must be a (vx, vy) velocity of shape (2,), got {action!r}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"action for {agent} is not finite: {action!r}")
-    if np.any(np.abs(v) > v_max * (1 + SPEED_TOLERANCE)):
-        raise ValueError(f"action for {agent} is outside its space: {v.tolist()} has a component"
-                         f" beyond ±{v_max} m/s")
+    v = velocity_action(action, agent, v_max, bound="")
     speed = math.hypot(v[0], v[1])
     if speed > v_pref:
         v = v * (v_pref / speed)
@@ -290,7 +280,10 @@ def reset_vec_env(vec, seed: int):
     if isinstance(vec, ConcatVecEnv):
         return vec.reset(seed=seed)       # copy j gets seed + j
     if isinstance(vec, ProcConcatVec):
-        rows_per_copy = _rows_per_copy(vec)
+        rows_per_copy = getattr(vec, "rows_per_copy", None)
+        if rows_per_copy is None:
+            raise TypeError("reset_vec_env: this multi-process vector env was not made by"
+                            " make_vec_env")
         for p, pipe in enumerate(vec.pipes):
             # Process p holds copies from idx_starts[p] / rows_per_copy on, and seeds its k-th
             # copy with the seed it is sent plus k.
@@ -298,14 +291,6 @@ def reset_vec_env(vec, seed: int):
         infos = vec._receive_info()
         return numpy_deepcopy(vec.observations_buffers), infos
     raise TypeError(f"reset_vec_env needs a vector env from make_vec_env, got {type(vec).__name__}")
-
-
-def _rows_per_copy(vec) -> int:
-    rows = getattr(vec, "rows_per_copy", None)
-    if rows is None:
-        raise TypeError("reset_vec_env: this multi-process vector env was not made by make_vec_env")
-    return rows
-
 
 
 def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, first_seed: int = 0,

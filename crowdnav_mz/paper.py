@@ -52,13 +52,6 @@ PAPER: tuple[PaperRow, ...] = (
 )
 
 
-def _robot(name: str, compile: bool):
-    """The ORCA robot for ``"orca"``, else the shipped robot ``name``."""
-    if name == "orca":
-        return make_robot("orca")
-    return load_robot(pretrained=name, compile=compile)
-
-
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
                  progress: bool = True, scenarios: list[str] | None = None) -> list[dict[str, Any]]:
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
@@ -87,15 +80,15 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
         else:
             key = (row.robot, row.scenario)
             if key not in cache:
-                robot = _robot(row.robot, compile)
+                robot = (make_robot("orca") if row.robot == "orca"
+                         else load_robot(pretrained=row.robot, compile=compile))
                 cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
                                       progress=progress, workers=workers)["summary"]
                 if row.robot != "orca":
                     m = shipped.manifest(row.robot)
-                    cache[key]["parameters"] = m["parameters"]
-                    cache[key]["trained_on"] = m["scenario"]
-                    cache[key]["training_wall_clock_s"] = m["wall_clock_s"]
-                    cache[key]["training_episodes"] = m["episodes"]
+                    cache[key].update(parameters=m["parameters"], trained_on=m["scenario"],
+                                      training_wall_clock_s=m["wall_clock_s"],
+                                      training_episodes=m["episodes"])
             entry["ours"] = cache[key]
         out.append(entry)
     return out

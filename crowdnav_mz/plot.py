@@ -153,15 +153,10 @@ def figure(kind: str, runs: list[dict[str, Any]], x: str = "step"):
 
 
 def draw(kind: str, runs: list[dict[str, Any]], x: str = "step") -> np.ndarray:
-    """:func:`figure`, rendered: an RGB array ``(H, W, 3)``."""
-    return rgb(figure(kind, runs, x))
-
-
-def rgb(fig) -> np.ndarray:
-    """A matplotlib figure rendered by Agg, as an RGB array ``(H, W, 3)``."""
+    """:func:`figure`, rendered by Agg: an RGB array ``(H, W, 3)``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    canvas = FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(figure(kind, runs, x))
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 

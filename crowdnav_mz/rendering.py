@@ -28,18 +28,8 @@ import numpy as np
 
 from crowdnav_mz.files import write_atomically
 
-__all__ = [
-    "DEFAULT_EXTENT_M",
-    "DEFAULT_SIZE_PX",
-    "BACKGROUND_COLOR",
-    "ROBOT_COLOR",
-    "GOAL_COLOR",
-    "HUMAN_PALETTE",
-    "draw_frame",
-    "world_to_pixel",
-    "write_gif",
-    "HumanWindow",
-]
+__all__ = ["DEFAULT_EXTENT_M", "DEFAULT_SIZE_PX", "BACKGROUND_COLOR", "ROBOT_COLOR", "GOAL_COLOR",
+           "HUMAN_PALETTE", "draw_frame", "world_to_pixel", "write_gif", "HumanWindow"]
 
 DEFAULT_EXTENT_M: tuple[float, float, float, float] = (-6.0, 6.0, -6.0, 6.0)
 """Default world rectangle ``(xmin, xmax, ymin, ymax)`` in metres."""
@@ -61,17 +51,8 @@ OBSTACLE_OUTLINE = (70, 70, 70)
 TEXT_COLOR = (0, 0, 0)
 
 HUMAN_PALETTE: tuple[tuple[int, int, int], ...] = (
-    (114, 158, 206),
-    (255, 158, 74),
-    (103, 191, 92),
-    (237, 102, 93),
-    (173, 139, 201),
-    (168, 120, 110),
-    (237, 151, 202),
-    (162, 162, 162),
-    (205, 204, 93),
-    (109, 204, 218),
-)
+    (114, 158, 206), (255, 158, 74), (103, 191, 92), (237, 102, 93), (173, 139, 201),
+    (168, 120, 110), (237, 151, 202), (162, 162, 162), (205, 204, 93), (109, 204, 218))
 """Default human fill colours, cycled by human index (robot excluded)."""
 
 _MIN_SIZE_PX = 16
@@ -79,16 +60,23 @@ _MAX_SIZE_PX = 8192
 _MAX_GRID_LINES = 200
 
 
-# --------------------------------------------------------------------------------------------
-# validation helpers
-# --------------------------------------------------------------------------------------------
-
-
+# ------------------------------------------------------------------------- validation helpers
 def _as_float_array(name: str, value: Any) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be numeric array-like, got {type(value).__name__}") from exc
+
+
+def _shaped(name: str, value: Any, shape: tuple[int | None, ...], wanted: str,
+            finite: bool = True) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` (``None``: any length), else ``ValueError``
+    ``"{name} must have shape {wanted}"``; with ``finite``, every entry finite."""
+    arr = _as_float_array(name, value)
+    if arr.ndim != len(shape) or any(k is not None and k != m for k, m in zip(shape, arr.shape)):
+        raise ValueError(f"{name} must have shape {wanted}, got {arr.shape}")
+    if finite:
+        _check_finite(name, arr)
     return arr
 
 
@@ -104,15 +92,13 @@ def _validate_extent(extent_m: Any) -> tuple[float, float, float, float]:
         return DEFAULT_EXTENT_M
     ext = _as_float_array("extent_m", extent_m)
     if ext.shape != (4,):
-        raise ValueError(
-            f"extent_m must be (xmin, xmax, ymin, ymax), got an array of shape {ext.shape}"
-        )
+        raise ValueError(f"extent_m must be (xmin, xmax, ymin, ymax), got an array of shape"
+                         f" {ext.shape}")
     _check_finite("extent_m", ext)
     xmin, xmax, ymin, ymax = (float(v) for v in ext)
     if not (xmax > xmin and ymax > ymin):
-        raise ValueError(
-            f"extent_m must satisfy xmin < xmax and ymin < ymax, got {tuple(ext.tolist())}"
-        )
+        raise ValueError(f"extent_m must satisfy xmin < xmax and ymin < ymax,"
+                         f" got {tuple(ext.tolist())}")
     return xmin, xmax, ymin, ymax
 
 
@@ -122,12 +108,9 @@ def _validate_size(size_px: Any) -> tuple[int, int]:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"size_px must be a (width, height) pair, got {size_px!r}") from exc
     for label, v in (("width", w), ("height", h)):
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-            raise ValueError(f"size_px {label} must be an int, got {v!r}")
-        if not _MIN_SIZE_PX <= int(v) <= _MAX_SIZE_PX:
-            raise ValueError(
-                f"size_px {label} must be in [{_MIN_SIZE_PX}, {_MAX_SIZE_PX}], got {int(v)}"
-            )
+        if not _MIN_SIZE_PX <= _validate_int(f"size_px {label}", v) <= _MAX_SIZE_PX:
+            raise ValueError(f"size_px {label} must be in [{_MIN_SIZE_PX}, {_MAX_SIZE_PX}],"
+                             f" got {int(v)}")
     return int(w), int(h)
 
 
@@ -154,11 +137,7 @@ def _validate_lines(text: Any) -> list[str]:
     return out
 
 
-# --------------------------------------------------------------------------------------------
-# geometry
-# --------------------------------------------------------------------------------------------
-
-
+# ----------------------------------------------------------------------------------- geometry
 class _Transform:
     """World (metres, y up) to pixel (x right, y down) mapping with a uniform scale."""
 
@@ -182,9 +161,7 @@ class _Transform:
         return out
 
 
-def world_to_pixel(
-    xy: Any, *, extent_m: Any = None, size_px: Any = DEFAULT_SIZE_PX
-) -> np.ndarray:
+def world_to_pixel(xy: Any, *, extent_m: Any = None, size_px: Any = DEFAULT_SIZE_PX) -> np.ndarray:
     """Project world points ``(..., 2)`` (metres) to pixel coordinates ``(..., 2)``.
 
     Pixel coordinates are ``(column, row)`` floats, the same mapping :func:`draw_frame` uses:
@@ -220,10 +197,6 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
-def _label_font_size(scale: float) -> int:
-    return max(8, min(14, int(round(0.18 * scale))))
-
-
 @functools.lru_cache(maxsize=512)
 def _label_mask(label: str, font_size: int):
     """An ``L`` mask of ``label`` (cached: pasting it is ~10x faster than drawing text)."""
@@ -236,27 +209,12 @@ def _label_mask(label: str, font_size: int):
     return mask
 
 
-# --------------------------------------------------------------------------------------------
-# draw_frame
-# --------------------------------------------------------------------------------------------
-
-
-def draw_frame(
-    *,
-    positions: Any,
-    radii: Any,
-    robot_index: int | None = 0,
-    robot_heading: float | None = None,
-    robot_goal: Any = None,
-    human_goals: Any = None,
-    trails: Any = None,
-    colors: Any = None,
-    obstacles: Sequence[Any] = (),
-    extent_m: Any = None,
-    size_px: Any = DEFAULT_SIZE_PX,
-    text: Sequence[str] | str = (),
-    inset: Mapping[str, Any] | None = None,
-) -> np.ndarray:
+# --------------------------------------------------------------------------------- draw_frame
+def draw_frame(*, positions: Any, radii: Any, robot_index: int | None = 0,
+               robot_heading: float | None = None, robot_goal: Any = None, human_goals: Any = None,
+               trails: Any = None, colors: Any = None, obstacles: Sequence[Any] = (),
+               extent_m: Any = None, size_px: Any = DEFAULT_SIZE_PX, text: Sequence[str] | str = (),
+               inset: Mapping[str, Any] | None = None) -> np.ndarray:
     """Draw one frame of the crowd world and return it as a ``uint8`` array ``(H, W, 3)``.
 
     Parameters (world units are metres, angles radians)
@@ -287,16 +245,9 @@ def draw_frame(
     Raises ``ValueError`` naming the offending argument on bad shapes or values.
     """
     # ---- validate ---------------------------------------------------------------------------
-    pos = _as_float_array("positions", positions)
-    if pos.ndim != 2 or pos.shape[1] != 2:
-        raise ValueError(f"positions must have shape (n, 2), got {pos.shape}")
+    pos = _shaped("positions", positions, (None, 2), "(n, 2)")
     n = pos.shape[0]
-    _check_finite("positions", pos)
-
-    rad = _as_float_array("radii", radii)
-    if rad.shape != (n,):
-        raise ValueError(f"radii must have shape ({n},) to match positions, got {rad.shape}")
-    _check_finite("radii", rad)
+    rad = _shaped("radii", radii, (n,), f"({n},) to match positions")
     if n and np.any(rad <= 0):
         raise ValueError(f"radii must be > 0, got min {float(rad.min())}")
 
@@ -316,34 +267,14 @@ def draw_frame(
         if not math.isfinite(heading):
             raise ValueError(f"robot_heading must be finite, got {heading}")
 
-    goal = None
-    if robot_goal is not None:
-        goal = _as_float_array("robot_goal", robot_goal)
-        if goal.shape != (2,):
-            raise ValueError(f"robot_goal must have shape (2,), got {goal.shape}")
-        _check_finite("robot_goal", goal)
-
-    hgoals = None
-    if human_goals is not None:
-        hgoals = _as_float_array("human_goals", human_goals)
-        if hgoals.shape != (n, 2):
-            raise ValueError(f"human_goals must have shape ({n}, 2), got {hgoals.shape}")
-        _check_finite("human_goals", hgoals)
-
-    tr = None
-    if trails is not None:
-        tr = _as_float_array("trails", trails)
-        if tr.ndim != 3 or tr.shape[1:] != (n, 2):
-            raise ValueError(f"trails must have shape (T, {n}, 2), got {tr.shape}")
-
-    cols = None
-    if colors is not None:
-        cols = _as_float_array("colors", colors)
-        if cols.shape != (n, 3):
-            raise ValueError(f"colors must have shape ({n}, 3), got {cols.shape}")
-        _check_finite("colors", cols)
-        if np.any(cols < 0.0) or np.any(cols > 1.0):
-            raise ValueError("colors must be RGB floats in [0, 1]")
+    goal = None if robot_goal is None else _shaped("robot_goal", robot_goal, (2,), "(2,)")
+    hgoals = (None if human_goals is None
+              else _shaped("human_goals", human_goals, (n, 2), f"({n}, 2)"))
+    tr = (None if trails is None  # non-finite points are gaps
+          else _shaped("trails", trails, (None, n, 2), f"(T, {n}, 2)", finite=False))
+    cols = None if colors is None else _shaped("colors", colors, (n, 3), f"({n}, 3)")
+    if cols is not None and (np.any(cols < 0.0) or np.any(cols > 1.0)):
+        raise ValueError("colors must be RGB floats in [0, 1]")
 
     if obstacles is None:
         obstacles = ()
@@ -351,9 +282,8 @@ def draw_frame(
     try:
         obs_iter = list(obstacles)
     except TypeError as exc:
-        raise ValueError(
-            f"obstacles must be a sequence of (k, 2) arrays, got {type(obstacles).__name__}"
-        ) from exc
+        raise ValueError(f"obstacles must be a sequence of (k, 2) arrays,"
+                         f" got {type(obstacles).__name__}") from exc
     for i, ob in enumerate(obs_iter):
         arr = _as_float_array(f"obstacles[{i}]", ob)
         if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 2:
@@ -479,7 +409,7 @@ def draw_frame(
 
     # labels last, so neighbours never hide them; beside the disc, keeping the centre clean
     if label_jobs:
-        font_size = _label_font_size(s)
+        font_size = max(8, min(14, int(round(0.18 * s))))
         for x, y, r, label in label_jobs:
             mask = _label_mask(label, font_size)
             off = 0.72 * r
@@ -538,12 +468,8 @@ def _validate_inset(inset: Any) -> dict[str, Any] | None:
     if cur is not None:
         cur = _validate_int("inset['current']", cur)
         if not 0 <= cur < vals.shape[0]:
-            raise ValueError(
-                f"inset['current'] must be in [0, {vals.shape[0]}), got {cur}"
-            )
-    label = inset.get("label", "")
-    if label is None:
-        label = ""
+            raise ValueError(f"inset['current'] must be in [0, {vals.shape[0]}), got {cur}")
+    label = "" if inset.get("label") is None else inset["label"]
     if not isinstance(label, str):
         raise ValueError(f"inset['label'] must be a str, got {type(label).__name__}")
     return {"values": vals, "current": cur, "label": label}
@@ -614,9 +540,15 @@ def _draw_inset(d, spec: dict[str, Any], size) -> None:
             d.text((x1 - tw - 4, y0 + 2), txt, fill=GOAL_COLOR, font=font)
 
 
-# --------------------------------------------------------------------------------------------
-# GIF output
-# --------------------------------------------------------------------------------------------
+# --------------------------------------------------------------------------------- GIF output
+def _positive_fps(fps: Any, wanted: str) -> float:
+    try:
+        fps_f = float(fps)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"fps must be {wanted}, got {fps!r}") from exc
+    if not math.isfinite(fps_f) or fps_f <= 0:
+        raise ValueError(f"fps must be {wanted}, got {fps!r}")
+    return fps_f
 
 
 def _validate_frames(frames: Any, name: str = "frames") -> list[np.ndarray]:
@@ -630,17 +562,13 @@ def _validate_frames(frames: Any, name: str = "frames") -> list[np.ndarray]:
     for i, f in enumerate(frames):
         arr = np.asarray(f)
         if arr.dtype != np.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
-            raise ValueError(
-                f"{name}[{i}] must be a uint8 array of shape (H, W, 3), "
-                f"got dtype {arr.dtype} shape {arr.shape}"
-            )
+            raise ValueError(f"{name}[{i}] must be a uint8 array of shape (H, W, 3), "
+                             f"got dtype {arr.dtype} shape {arr.shape}")
         if shape0 is None:
             shape0 = arr.shape
         elif arr.shape != shape0:
-            raise ValueError(
-                f"{name}[{i}] has shape {arr.shape}, but {name}[0] has shape {shape0}: "
-                "all frames must have the same shape"
-            )
+            raise ValueError(f"{name}[{i}] has shape {arr.shape}, but {name}[0] has shape"
+                             f" {shape0}: all frames must have the same shape")
         out.append(np.ascontiguousarray(arr))
     return out
 
@@ -654,13 +582,7 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: f
     consecutive identical frames into one longer frame (the total duration is kept).
     """
     arrs = _validate_frames(frames)
-    try:
-        fps_f = float(fps)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"fps must be a positive number, got {fps!r}") from exc
-    if not math.isfinite(fps_f) or fps_f <= 0:
-        raise ValueError(f"fps must be a positive number, got {fps!r}")
-    duration_ms = max(10, int(round(1000.0 / fps_f / 10.0)) * 10)
+    duration_ms = max(10, int(round(1000.0 / _positive_fps(fps, "a positive number") / 10.0)) * 10)
 
     from PIL import Image
 
@@ -673,11 +595,7 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: f
     write_atomically(path, save)
 
 
-# --------------------------------------------------------------------------------------------
-# render_mode="human"
-# --------------------------------------------------------------------------------------------
-
-
+# ------------------------------------------------------------------------ render_mode="human"
 class HumanWindow:
     """A pygame window that shows frames, for ``render_mode="human"``.
 
@@ -705,13 +623,7 @@ class HumanWindow:
     def show(self, frame: np.ndarray, fps: float | None = None) -> None:
         """Display ``frame`` (uint8 ``(H, W, 3)``); with ``fps`` > 0, wait to keep that rate."""
         arr = _validate_frames([frame], name="frame")[0]
-        if fps is not None:
-            try:
-                fps_f = float(fps)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"fps must be a positive number or None, got {fps!r}") from exc
-            if not math.isfinite(fps_f) or fps_f <= 0:
-                raise ValueError(f"fps must be a positive number or None, got {fps!r}")
+        fps_f = None if fps is None else _positive_fps(fps, "a positive number or None")
         pg = self._pygame
         h, w = arr.shape[:2]
         if self._screen is None or self._size != (w, h):
@@ -729,7 +641,7 @@ class HumanWindow:
             if event.type == pg.QUIT:
                 self.close()
                 return
-        if fps is not None and self._clock is not None:
+        if fps_f is not None and self._clock is not None:
             self._clock.tick(fps_f)
 
     def close(self) -> None:

@@ -1,11 +1,6 @@
-"""Training a robot with D3QN: the options of ``python -m crowdnav_mz.train``, declared once, and
-the training run (:func:`train`; the command's docstring describes the recipe and the files).
-
-:class:`Options` is the one declaration of the trainer's options: its fields carry the help
-texts and flags the command's parser is built from (:mod:`crowdnav_mz.cli`), and
-:func:`command_line` writes the shortest command that trains a run of given options, as the
-shipped robots' manifests record it; :func:`saved_options` reads the options a run saved,
-those of runs from before an option existed included (:data:`LEGACY_OPTIONS`).
+"""Training a robot with D3QN: the options of ``python -m crowdnav_mz.train``, declared once
+(:class:`Options`, :mod:`crowdnav_mz.cli`), and the training run (:func:`train`; the command's
+docstring describes the recipe and the files).
 """
 
 from __future__ import annotations

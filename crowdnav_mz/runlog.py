@@ -25,12 +25,9 @@ A resumed run (:mod:`crowdnav_mz.runs`) opens its writer with ``purge_step`` = t
 logs (its checkpoint's step + 1): its event file starts with a ``SessionLog.START`` event at that
 step, and TensorBoard hides the events at that step and later ones that it read before in the
 directory — what the killed run logged after its last checkpoint, which the resumed run logs
-again. Nothing is rewritten. (TensorBoard's Rust data server, its default loader, skips ``SessionLog`` events, but
-drops a series' points from a step on as soon as a later file logs that step again, which the
-resumed run does for every series it logs.)
-
-The commands' error helpers (:data:`~crowdnav_mz.cli.USER_ERRORS`, ``CommandParser``,
-:func:`~crowdnav_mz.cli.fail`) are in :mod:`crowdnav_mz.cli`, importable from here too.
+again. Nothing is rewritten. (TensorBoard's Rust data server, its default loader, skips
+``SessionLog`` events, but drops a series' points from a step on as soon as a later file logs
+that step again, which the resumed run does for every series it logs.)
 """
 
 from __future__ import annotations
@@ -45,12 +42,7 @@ from typing import Any, Mapping
 
 from crowdnav_mz.files import write_atomically
 
-__all__ = ["TensorBoardWriter", "CSVLogger", "truncate_csv_after", "USER_ERRORS", "fail"]
-
-
-def _replace_atomically(path: Path, content: bytes) -> None:
-    write_atomically(path, lambda file: file.write(content))
-
+__all__ = ["TensorBoardWriter", "CSVLogger", "truncate_csv_after"]
 
 # --- TensorBoard event files -----------------------------------------------------------------
 
@@ -85,9 +77,7 @@ class TensorBoardWriter:
         """Log one scalar ``value`` under ``tag`` at ``step`` (``wall_time``: now by default)."""
         self.add_scalars({tag: value}, step, wall_time)
 
-    def add_scalars(
-        self, values: Mapping[str, float], step: int, wall_time: float | None = None
-    ) -> None:
+    def add_scalars(self, values: Mapping[str, float], step: int, wall_time: float | None = None) -> None:
         """Log several scalars, ``{tag: value}``, at one ``step`` and one wall time."""
         if self._closed:  # SummaryWriter would open a new file, and purge again
             raise ValueError(f"the TensorBoard writer of {self.log_dir} is closed")
@@ -134,9 +124,8 @@ class CSVLogger:
     the file is missing or empty, ``append=True`` starts it as ``append=False`` would.
     """
 
-    def __init__(
-        self, path: str | os.PathLike, fieldnames: list[str] | None = None, append: bool = False
-    ) -> None:
+    def __init__(self, path: str | os.PathLike, fieldnames: list[str] | None = None,
+                 append: bool = False) -> None:
         self.path = Path(path)
         if fieldnames is not None and len(set(fieldnames)) != len(fieldnames):
             raise ValueError(f"{self.path}: repeated field names in {fieldnames}")
@@ -144,10 +133,8 @@ class CSVLogger:
         if header is not None and fieldnames is not None and set(header) != set(fieldnames):
             missing = [name for name in fieldnames if name not in header]
             extra = [name for name in header if name not in fieldnames]
-            raise ValueError(
-                f"{self.path}: header {header} does not match fieldnames {fieldnames} "
-                f"(not in the file: {missing}; only in the file: {extra})"
-            )
+            raise ValueError(f"{self.path}: header {header} does not match fieldnames {fieldnames} "
+                             f"(not in the file: {missing}; only in the file: {extra})")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if header is not None:
             self.fieldnames: list[str] | None = header
@@ -158,10 +145,8 @@ class CSVLogger:
             self.fieldnames = list(fieldnames) if fieldnames is not None else None
             self._file = open(self.path, "w", newline="", encoding="utf-8")
         self._writer: csv.DictWriter | None = None
-        if header is None and self.fieldnames is not None:
-            self._start_writer(write_header=True)
-        elif header is not None:
-            self._start_writer(write_header=False)
+        if self.fieldnames is not None:
+            self._start_writer(write_header=header is None)
 
     def _start_writer(self, write_header: bool) -> None:
         self._writer = csv.DictWriter(self._file, fieldnames=self.fieldnames, **_CSV_FORMAT)
@@ -234,4 +219,5 @@ def truncate_csv_after(path: str | os.PathLike, column: str, last_value: float) 
     writer = csv.writer(text, **_CSV_FORMAT)
     writer.writerow(header)
     writer.writerows(kept)
-    _replace_atomically(path, text.getvalue().encode("utf-8"))
+    content = text.getvalue().encode("utf-8")
+    write_atomically(path, lambda file: file.write(content))

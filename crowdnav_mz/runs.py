@@ -1,20 +1,10 @@
 """The run scaffold every trainer stands on: its directory, resume, logs and checkpoints.
 
-A trainer makes a :class:`Run` for its ``--out`` (:func:`prepare_run_dir`: a new run needs an
-empty directory, a resumed one has the temporary files a killed write left removed), reads the
-training state of ``--resume`` back with :meth:`Run.load`, and :meth:`Run.begin` opens the logs:
-``train.csv`` and ``validation.csv`` (:class:`~crowdnav_mz.runlog.CSVLogger`), TensorBoard event
-files in ``tb/`` (:class:`~crowdnav_mz.runlog.TensorBoardWriter`) and a progress bar. A resumed
-run first drops the CSV rows logged after its checkpoint, and its event file hides the events
-logged after it (``purge_step``), so each step is logged once. Each step is logged with
-:meth:`Run.log`, each validation with :meth:`Run.validated` (which keeps the best score), and
-:meth:`Run.save` and :meth:`Run.checkpoint` write ``best.pt`` / ``last.pt`` and ``resume.pt``
-atomically (:func:`crowdnav_mz.datafiles.save_torch_atomic`). Closing the run (it is a context
-manager) closes its logs and whatever :meth:`Run.close_at_end` was given.
-
-:func:`train_command` is a trainer's command: its options parsed, the run, its summary printed.
-
-The step counter is the trainer's unit — episodes of the robot trainer, updates of the crowd
+A trainer makes a :class:`Run` for its ``--out`` (:func:`prepare_run_dir`), reads the training
+state of ``--resume`` with :meth:`Run.load`, opens its logs with :meth:`Run.begin` (how a resumed
+run logs each step once: :mod:`crowdnav_mz.runlog`), logs with :meth:`Run.log` and
+:meth:`Run.validated`, and writes its files with :meth:`Run.save` and :meth:`Run.checkpoint`.
+:func:`train_command` is a trainer's command. The step counter is the trainer's unit — episodes of the robot trainer, updates of the crowd
 trainer — and names the CSV column, the resume file's key and the messages.
 """
 

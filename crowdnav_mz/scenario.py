@@ -34,11 +34,9 @@ edge from the last vertex back to the first is part of it; do not repeat the fir
 A polygon is solid: its edges and its inside. Every consumer sees exactly that shape — the
 robot's contacts and distances in :mod:`crowdnav_mz.world`, the humans' wall kernels and the
 spawn rules, ORCA's obstacle tree, the social-force and learned crowds' walls, the renderer
-(:func:`obstacle_edges`; overlapping polygons mean their union). Refused, naming
-``obstacles[i]`` and the vertex (:func:`obstacle_shape_error`): fewer than two vertices,
-non-finite coordinates, a vertex equal to the next one (a zero-length wall or edge, the last
-equal to the first included), all vertices on one line (zero area), an edge folding back on
-the previous one, and non-adjacent edges that cross or touch.
+(:func:`obstacle_edges`; overlapping polygons mean their union). Degenerate and
+self-intersecting shapes are refused, naming ``obstacles[i]`` and the vertex (the list of
+refused shapes: :func:`obstacle_shape_error`).
 
 Bounds: every coordinate (robot start and goal, obstacle vertices) within
 ``±COORDINATE_LIMIT_M`` = 10 km, and the spawn regions' sizes (circle radius + noise, square
@@ -166,10 +164,6 @@ class Obstacle:
     :func:`obstacle_shape_error`."""
 
     vertices: tuple[tuple[float, float], ...]
-
-    @property
-    def is_segment(self) -> bool:
-        return len(self.vertices) == 2
 
 
 @dataclass(frozen=True)
@@ -407,10 +401,8 @@ def _read_scenario_text(name_or_path: str | Path) -> tuple[str, str]:
     if not resource.is_file():
         what = f"{name!r} is a directory, not a scenario file" if path.is_dir() else \
             f"unknown scenario {name!r}"
-        raise ScenarioError(
-            f"{what}; shipped scenarios: {', '.join(available_scenarios())}"
-            " (or give a path to a .toml file)"
-        )
+        raise ScenarioError(f"{what}; shipped scenarios: {', '.join(available_scenarios())}"
+                            " (or give a path to a .toml file)")
     return resource.read_text(), name
 
 
@@ -430,10 +422,9 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ScenarioError(
-            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(repr(f'{where}{k}') for k in unknown)};"
-            f" allowed: {', '.join(sorted(allowed))}"
-        )
+        raise ScenarioError(f"unknown key{'s' if len(unknown) > 1 else ''}"
+                            f" {', '.join(repr(f'{where}{k}') for k in unknown)};"
+                            f" allowed: {', '.join(sorted(allowed))}")
 
 
 _BOUNDS = {"length": (COORDINATE_LIMIT_M, "COORDINATE_LIMIT_M", " m"),
@@ -504,6 +495,29 @@ def _choice(value: Any, key: str, options: tuple[str, ...]) -> str:
     return str(value)
 
 
+def _policy_name(value: Any, key: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(f"{key} must be a policy name or 'module:Class', got {value!r}")
+    return value
+
+
+def _reader(table: dict[str, Any], where: str, defaults: Any):
+    """``read(key, check=_number, **options)``: ``table[key]``, else the attribute ``key`` of
+    ``defaults``, checked by ``check(value, where + key, **options)``."""
+    def read(key: str, check=_number, **options: Any) -> Any:
+        return check(table.get(key, getattr(defaults, key)), where + key, **options)
+    return read
+
+
+def _table_reader(data: dict[str, Any], name: str, defaults: Any):
+    """The :func:`_reader` of the table ``data[name]`` (a table of ``defaults``' fields)."""
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{name} must be a table")
+    _check_keys(table, set(type(defaults).__dataclass_fields__), f"{name}.")
+    return _reader(table, f"{name}.", defaults)
+
+
 def _parse(data: dict[str, Any], source: str) -> Scenario:
     _check_keys(data, _TOP_KEYS, "")
     if "name" not in data:
@@ -527,22 +541,12 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
                             f" steps; an episode may have at most {MAX_EPISODE_STEPS}"
                             " (scenario.MAX_EPISODE_STEPS): lower time_limit_s or raise time_step_s")
 
-    r = data.get("robot", {})
-    if not isinstance(r, dict):
-        raise ScenarioError("robot must be a table")
-    _check_keys(r, set(RobotSpec.__dataclass_fields__), "robot.")
-    d = RobotSpec()
-    robot = RobotSpec(
-        radius_m=_number(r.get("radius_m", d.radius_m), "robot.radius_m", positive=True,
-                         bound="length"),
-        v_pref_mps=_number(r.get("v_pref_mps", d.v_pref_mps), "robot.v_pref_mps", positive=True,
-                           bound="speed"),
-        start=_point(r.get("start", d.start), "robot.start"),
-        goal=_point(r.get("goal", d.goal), "robot.goal"),
-        heading_rad=_number(r.get("heading_rad", d.heading_rad), "robot.heading_rad"),
-        kinematics=_choice(r.get("kinematics", d.kinematics), "robot.kinematics", KINEMATICS),
-        visible=_boolean(r.get("visible", d.visible), "robot.visible"),
-    )
+    r = _table_reader(data, "robot", RobotSpec())
+    robot = RobotSpec(radius_m=r("radius_m", positive=True, bound="length"),
+                      v_pref_mps=r("v_pref_mps", positive=True, bound="speed"),
+                      start=r("start", _point), goal=r("goal", _point), heading_rad=r("heading_rad"),
+                      kinematics=r("kinematics", _choice, options=KINEMATICS),
+                      visible=r("visible", _boolean))
 
     groups_raw = data.get("humans", [])
     if not isinstance(groups_raw, list):
@@ -555,71 +559,38 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
         _check_keys(g, _GROUP_KEYS, where)
         if "count" not in g or "spawn" not in g:
             raise ScenarioError(f"{where}count and {where}spawn are required")
-        dg = HumanGroup(count=0, spawn="circle")
+        h = _reader(g, where, HumanGroup(count=0, spawn="circle"))
         group = HumanGroup(
-            count=_integer(g["count"], f"{where}count"),
-            spawn=_choice(g["spawn"], f"{where}spawn", SPAWN_RULES),
-            radius_m=_number(g.get("radius_m", dg.radius_m), f"{where}radius_m", positive=True,
-                             bound="length"),
-            v_pref_mps=_number(g.get("v_pref_mps", dg.v_pref_mps), f"{where}v_pref_mps",
-                               positive=True, bound="speed"),
-            circle_radius_m=_number(g.get("circle_radius_m", dg.circle_radius_m),
-                                    f"{where}circle_radius_m", positive=True, bound="length"),
-            noise_m=_number(g.get("noise_m", dg.noise_m), f"{where}noise_m", nonneg=True,
-                            bound="length"),
-            square_width_m=_number(g.get("square_width_m", dg.square_width_m),
-                                   f"{where}square_width_m", positive=True, bound="length"),
+            count=h("count", _integer), spawn=h("spawn", _choice, options=SPAWN_RULES),
+            radius_m=h("radius_m", positive=True, bound="length"),
+            v_pref_mps=h("v_pref_mps", positive=True, bound="speed"),
+            circle_radius_m=h("circle_radius_m", positive=True, bound="length"),
+            noise_m=h("noise_m", nonneg=True, bound="length"),
+            square_width_m=h("square_width_m", positive=True, bound="length"),
             square_height_m=(None if g.get("square_height_m") is None else
-                             _number(g["square_height_m"], f"{where}square_height_m",
-                                     positive=True, bound="length")),
-            radius_range_m=_range(g.get("radius_range_m"), f"{where}radius_range_m", "length"),
-            v_pref_range_mps=_range(g.get("v_pref_range_mps"), f"{where}v_pref_range_mps",
-                                    "speed"),
-        )
+                             h("square_height_m", positive=True, bound="length")),
+            radius_range_m=h("radius_range_m", _range, bound="length"),
+            v_pref_range_mps=h("v_pref_range_mps", _range, bound="speed"))
         if group.spawn == "circle":
             _check_extent(group.circle_radius_m + group.noise_m,
                           f"{where}circle_radius_m + {where}noise_m")
         groups.append(group)
 
-    c = data.get("crowd", {})
-    if not isinstance(c, dict):
-        raise ScenarioError("crowd must be a table")
-    _check_keys(c, set(CrowdSpecData.__dataclass_fields__), "crowd.")
-    dc = CrowdSpecData()
-    policy = c.get("policy", dc.policy)
-    if not isinstance(policy, str) or not policy:
-        raise ScenarioError(f"crowd.policy must be a policy name or 'module:Class', got {policy!r}")
+    c = _table_reader(data, "crowd", CrowdSpecData())
     crowd = CrowdSpecData(
-        policy=policy,
-        non_stop=_boolean(c.get("non_stop", dc.non_stop), "crowd.non_stop"),
-        goal_reach_steps=_integer(c.get("goal_reach_steps", dc.goal_reach_steps),
-                                  "crowd.goal_reach_steps", minimum=1),
-        spawn_clearance_m=_number(c.get("spawn_clearance_m", dc.spawn_clearance_m),
-                                  "crowd.spawn_clearance_m", nonneg=True),
-        new_goal_clearance_m=_number(c.get("new_goal_clearance_m", dc.new_goal_clearance_m),
-                                     "crowd.new_goal_clearance_m", nonneg=True),
-        new_goal_circle_radius_m=_number(c.get("new_goal_circle_radius_m", dc.new_goal_circle_radius_m),
-                                         "crowd.new_goal_circle_radius_m", positive=True,
-                                         bound="length"),
-        new_goal_noise_m=_number(c.get("new_goal_noise_m", dc.new_goal_noise_m),
-                                 "crowd.new_goal_noise_m", nonneg=True, bound="length"),
-    )
+        policy=c("policy", _policy_name), non_stop=c("non_stop", _boolean),
+        goal_reach_steps=c("goal_reach_steps", _integer, minimum=1),
+        spawn_clearance_m=c("spawn_clearance_m", nonneg=True),
+        new_goal_clearance_m=c("new_goal_clearance_m", nonneg=True),
+        new_goal_circle_radius_m=c("new_goal_circle_radius_m", positive=True, bound="length"),
+        new_goal_noise_m=c("new_goal_noise_m", nonneg=True, bound="length"))
     _check_extent(crowd.new_goal_circle_radius_m + crowd.new_goal_noise_m,
                   "crowd.new_goal_circle_radius_m + crowd.new_goal_noise_m")
 
-    w = data.get("reward", {})
-    if not isinstance(w, dict):
-        raise ScenarioError("reward must be a table")
-    _check_keys(w, set(RewardSpec.__dataclass_fields__), "reward.")
-    dw = RewardSpec()
-    reward = RewardSpec(
-        success=_number(w.get("success", dw.success), "reward.success"),
-        collision=_number(w.get("collision", dw.collision), "reward.collision"),
-        progress=_number(w.get("progress", dw.progress), "reward.progress"),
-        discomfort_dist_m=_number(w.get("discomfort_dist_m", dw.discomfort_dist_m),
-                                  "reward.discomfort_dist_m", nonneg=True),
-        discomfort=_number(w.get("discomfort", dw.discomfort), "reward.discomfort", nonneg=True),
-    )
+    w = _table_reader(data, "reward", RewardSpec())
+    reward = RewardSpec(success=w("success"), collision=w("collision"), progress=w("progress"),
+                        discomfort_dist_m=w("discomfort_dist_m", nonneg=True),
+                        discomfort=w("discomfort", nonneg=True))
 
     obstacles = []
     obs_raw = data.get("obstacles", [])
@@ -695,10 +666,9 @@ def _check_capacity(s: Scenario) -> None:
         else:
             capacity = int((g.square_width_m + min_gap) * (g.height_m + min_gap) / cell)
         if g.count > capacity:
-            raise ScenarioError(
-                f"humans[{i}].count = {g.count}: humans of radius {g.max_radius_m} m cannot be spawned"
-                f" {clearance} m apart in their {g.spawn} region (at most {capacity} fit)"
-            )
+            raise ScenarioError(f"humans[{i}].count = {g.count}: humans of radius"
+                                f" {g.max_radius_m} m cannot be spawned {clearance} m apart in"
+                                f" their {g.spawn} region (at most {capacity} fit)")
 
 
 # ---------------------------------------------------------------------------------------- spawning
@@ -725,11 +695,10 @@ def spawn_humans(s: Scenario, rng: np.random.Generator, radii: np.ndarray | None
                             s.wall_closed(), starts, goals)
     if failed >= 0:
         gi = int(np.searchsorted(np.cumsum([g.count for g in s.humans]), failed, side="right"))
-        raise ScenarioError(
-            f"humans[{gi}]: could not place human {failed} ({s.humans[gi].spawn} spawn) at least"
-            f" {s.crowd.spawn_clearance_m} m from the others after {MAX_SPAWN_TRIES} tries;"
-            f" lower humans[{gi}].count or crowd.spawn_clearance_m"
-        )
+        raise ScenarioError(f"humans[{gi}]: could not place human {failed} ({s.humans[gi].spawn}"
+                            f" spawn) at least {s.crowd.spawn_clearance_m} m from the others after"
+                            f" {MAX_SPAWN_TRIES} tries; lower humans[{gi}].count or"
+                            " crowd.spawn_clearance_m")
     return starts, goals
 
 
@@ -738,11 +707,9 @@ def _spawn_arrays(s: Scenario) -> tuple[np.ndarray, ...]:
     def per_human(attr: str) -> np.ndarray:
         return np.array([getattr(g, attr) for g in s.humans for _ in range(g.count)], dtype=np.float64)
 
-    rule = np.array([SPAWN_RULES.index(g.spawn) for g in s.humans for _ in range(g.count)],
-                    dtype=np.int64)
-    height = np.array([g.height_m for g in s.humans for _ in range(g.count)], dtype=np.float64)
+    rule = np.array([SPAWN_RULES.index(r) for r in s.human_spawn_rules()], dtype=np.int64)
     return (rule, s.human_radii(), per_human("circle_radius_m"), per_human("noise_m"),
-            per_human("square_width_m"), height)
+            per_human("square_width_m"), per_human("height_m"))
 
 
 def draw_new_goal(s: Scenario, rng: np.random.Generator, human: int, goals: np.ndarray,

@@ -45,31 +45,19 @@ DEFAULT_TIME_STEP_S = 0.25
 its runs, handed to every component from there."""
 
 # ------------------------------------------------------------------------- robot observation
-R_PX, R_PY = 0, 1
-"""Robot position in its own frame (always 0, 0)."""
-R_VX, R_VY = 2, 3
-"""Robot velocity (m/s), rotated into the frame."""
-R_RADIUS = 4
-"""Robot radius (m)."""
-R_GOAL_DIST = 5
-"""Distance from the robot to its goal (m)."""
-R_GOAL_HEADING = 6
-"""Direction of the goal in the frame (always 0)."""
-R_V_PREF = 7
-"""Robot preferred speed (m/s)."""
-R_HEADING = 8
-"""Robot heading relative to the goal direction (rad), wrapped to ``[−π, π)``."""
-ROBOT_DIM = 9
-"""Columns of the robot's own row, at the start of a robot observation."""
+R_PX, R_PY = 0, 1  # Robot position in its own frame (always 0, 0).
+R_VX, R_VY = 2, 3  # Robot velocity (m/s), rotated into the frame.
+R_RADIUS = 4  # Robot radius (m).
+R_GOAL_DIST = 5  # Distance from the robot to its goal (m).
+R_GOAL_HEADING = 6  # Direction of the goal in the frame (always 0).
+R_V_PREF = 7  # Robot preferred speed (m/s).
+R_HEADING = 8  # Robot heading relative to the goal direction (rad), wrapped to ``[−π, π)``.
+ROBOT_DIM = 9  # Columns of the robot's own row, at the start of a robot observation.
 
-H_PX, H_PY = 0, 1
-"""A human's position relative to the robot (m), rotated into the frame."""
-H_VX, H_VY = 2, 3
-"""A human's velocity (m/s), rotated into the frame."""
-H_RADIUS_SUM = 4
-"""A human's radius plus the robot's (m)."""
-HUMAN_DIM = 5
-"""Columns of one human's row in a robot observation."""
+H_PX, H_PY = 0, 1  # A human's position relative to the robot (m), rotated into the frame.
+H_VX, H_VY = 2, 3  # A human's velocity (m/s), rotated into the frame.
+H_RADIUS_SUM = 4  # A human's radius plus the robot's (m).
+HUMAN_DIM = 5  # Columns of one human's row in a robot observation.
 
 # The two-column quantities as slices (``obs[..., R_VEL]``: the robot's velocity).
 R_POS = slice(R_PX, R_PY + 1)
@@ -93,31 +81,19 @@ def robot_obs_n_humans(width: int) -> int:
 
 
 # ------------------------------------------------------------------------- human observation
-PX, PY = 0, 1
-"""Own position (m)."""
-VX, VY = 2, 3
-"""Own velocity (m/s): the velocity of the last step."""
-RADIUS = 4
-"""Own radius (m)."""
-GX, GY = 5, 6
-"""Own goal (m)."""
-V_PREF = 7
-"""Own preferred speed (m/s)."""
-SELF_DIM = 8
-"""Number of own-state columns at the start of a human observation."""
+PX, PY = 0, 1  # Own position (m).
+VX, VY = 2, 3  # Own velocity (m/s): the velocity of the last step.
+RADIUS = 4  # Own radius (m).
+GX, GY = 5, 6  # Own goal (m).
+V_PREF = 7  # Own preferred speed (m/s).
+SELF_DIM = 8  # Number of own-state columns at the start of a human observation.
 
-N_DX, N_DY = 0, 1
-"""A neighbour's position minus own position (m)."""
-N_VX, N_VY = 2, 3
-"""A neighbour's velocity (m/s)."""
-N_RADIUS = 4
-"""A neighbour's radius (m)."""
-N_IS_ROBOT = 5
-"""1.0 when the neighbour is the robot, else 0.0."""
-N_MASK = 6
-"""1.0 when the slot holds an agent, 0.0 for a padding slot (all of whose columns are 0)."""
-NEIGHBOR_DIM = 7
-"""Number of columns of one neighbour slot."""
+N_DX, N_DY = 0, 1  # A neighbour's position minus own position (m).
+N_VX, N_VY = 2, 3  # A neighbour's velocity (m/s).
+N_RADIUS = 4  # A neighbour's radius (m).
+N_IS_ROBOT = 5  # 1.0 when the neighbour is the robot, else 0.0.
+N_MASK = 6  # 1.0 when the slot holds an agent, 0.0 for a padding slot (all its columns 0).
+NEIGHBOR_DIM = 7  # Number of columns of one neighbour slot.
 
 # The two-column quantities as slices (``obs[..., GOAL]``: the own goal).
 POS = slice(PX, PY + 1)

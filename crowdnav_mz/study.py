@@ -94,13 +94,6 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join([head, fmt.format(*cols), *(fmt.format(*b) for b in body)])
 
 
-def bar_geometry(rows: list[dict[str, Any]]) -> tuple[list[int], list[str]]:
-    """The embedding sizes (groups, ascending) and geometries (bars within a group) drawn."""
-    sizes = sorted({r["embedding_dim"] for r in rows})
-    geoms = [g for g in GEOMETRY_COLORS if any(r["geometry"] == g for r in rows)]
-    return sizes, geoms
-
-
 def figure(rows: list[dict[str, Any]]):
     """The study's bar chart as a :class:`matplotlib.figure.Figure`: two panels, test success
     rate (%) with its 95 % interval as an error bar, and navigation time (s) of the successful
@@ -110,7 +103,8 @@ def figure(rows: list[dict[str, Any]]):
     geometry and size are an error."""
     from matplotlib.figure import Figure
 
-    sizes, geoms = bar_geometry(rows)
+    sizes = sorted({r["embedding_dim"] for r in rows})                      # groups, ascending
+    geoms = [g for g in GEOMETRY_COLORS if any(r["geometry"] == g for r in rows)]  # bars of a group
     by: dict[tuple[int, str], dict[str, Any]] = {}
     for r in rows:
         key = (r["embedding_dim"], r["geometry"])

@@ -22,16 +22,10 @@ real shape to every query, the same edges the crowd models and ORCA use
 :func:`crowdnav_mz._kernels.signed_wall_distance`, so a circle wholly inside a polygon is in
 contact with it and a circle in a U-shaped polygon's opening is not.
 
-Wall contact has one path for every agent, robot and humans alike:
-
-* :meth:`World.obstacle_gaps` — end-of-step surface distances to the nearest obstacle (the
-  signed centre distance of :func:`~crowdnav_mz._kernels.signed_wall_distance` minus the
-  radius; negative on overlap). The humans' wall contact (an overlap at the end of a step,
-  :mod:`crowdnav_mz.human_env`) is this distance below 0.
-* :meth:`World.obstacle_contact_during_step` — contact at any time during the step: the
-  agent's circle swept from its previous to its current position meets an edge, or it ends
-  overlapping an obstacle (:meth:`World.obstacle_gaps` below 0). The robot's obstacle
-  collision (:mod:`crowdnav_mz.env`) is this.
+Wall contact has one path for every agent, robot and humans alike: the humans' wall contact
+(:mod:`crowdnav_mz.human_env`) is an end-of-step :meth:`World.obstacle_gaps` below 0; the
+robot's obstacle collision (:mod:`crowdnav_mz.env`) is :meth:`World.obstacle_contact_during_step`,
+contact at any time during the step.
 
 The pymunk :class:`pymunk.Space` mirrors that state for geometric queries — swept circles over
 the step and ray casts. Its kinematic bodies are synchronised from the arrays lazily, the first

@@ -94,28 +94,16 @@ from typing import Any
 import numba
 import numpy as np
 
-from crowdnav_mz.spaces import (
-    GX, GY, N_DX, N_DY, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX, PY, RADIUS, SELF_DIM,
-    V_PREF, VX, VY, CrowdSpec,
-)
+from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX,
+                                PY, RADIUS, SELF_DIM, V_PREF, VX, VY, CrowdSpec)
 
 from .base import HumanPolicy, real_param
 from .orca_obstacles import (LINE_DX, LINE_DY, LINE_PX, LINE_PY, RVO_EPSILON, build_obstacles,
                              obstacle_lines_for)
 
-__all__ = [
-    "RVO_EPSILON",
-    "ORCA",
-    "orca_step",
-    "orca_from_obs",
-    "orca_from_obs_obstacles",
-    "agent_new_velocity",
-    "select_neighbors",
-    "agent_orca_lines",
-    "linear_program1",
-    "linear_program2",
-    "linear_program3",
-]
+__all__ = ["RVO_EPSILON", "ORCA", "orca_step", "orca_from_obs", "orca_from_obs_obstacles",
+           "agent_new_velocity", "select_neighbors", "agent_orca_lines", "linear_program1",
+           "linear_program2", "linear_program3"]
 
 # Columns of a candidate neighbour in the (K, 5) candidate buffers.
 _CRX, _CRY, _CVX, _CVY, _CR = 0, 1, 2, 3, 4
@@ -546,19 +534,11 @@ class ORCA(HumanPolicy):
 
     name = "orca"
 
-    def __init__(
-        self,
-        *,
-        neighbor_dist_m: float = 10.0,
-        max_neighbors: int = 10,
-        time_horizon_s: float = 5.0,
-        time_horizon_obst_s: float = 5.0,
-        radius_margin_m: float = 0.01,
-        safety_space_m: float = 0.0,
-        max_speed_mps: float | None = None,
-        time_step_s: float | None = None,
-        obstacles: Any = None,
-    ) -> None:
+    def __init__(self, *, neighbor_dist_m: float = 10.0, max_neighbors: int = 10,
+                 time_horizon_s: float = 5.0, time_horizon_obst_s: float = 5.0,
+                 radius_margin_m: float = 0.01, safety_space_m: float = 0.0,
+                 max_speed_mps: float | None = None, time_step_s: float | None = None,
+                 obstacles: Any = None) -> None:
         super().__init__()
         self.neighbor_dist_m = _real("neighbor_dist_m", neighbor_dist_m, allow_inf=True)
         if isinstance(max_neighbors, bool):
@@ -566,9 +546,7 @@ class ORCA(HumanPolicy):
         try:
             max_nb = operator.index(max_neighbors)
         except TypeError:
-            raise ValueError(
-                f"ORCA max_neighbors must be an integer, got {max_neighbors!r}"
-            ) from None
+            raise ValueError(f"ORCA max_neighbors must be an integer, got {max_neighbors!r}") from None
         if max_nb < 0:
             raise ValueError(f"ORCA max_neighbors must be >= 0, got {max_nb}")
         self.max_neighbors = int(max_nb)
@@ -578,12 +556,9 @@ class ORCA(HumanPolicy):
         self.time_horizon_obst_s = _real("time_horizon_obst_s", time_horizon_obst_s, positive=True)
         self.radius_margin_m = _real("radius_margin_m", radius_margin_m)
         self.safety_space_m = _real("safety_space_m", safety_space_m)
-        self.max_speed_mps = (
-            None if max_speed_mps is None else _real("max_speed_mps", max_speed_mps, positive=True)
-        )
-        self.time_step_s = (
-            None if time_step_s is None else _real("time_step_s", time_step_s, positive=True)
-        )
+        self.max_speed_mps = (None if max_speed_mps is None
+                              else _real("max_speed_mps", max_speed_mps, positive=True))
+        self.time_step_s = None if time_step_s is None else _real("time_step_s", time_step_s, positive=True)
         self._obs_dim: int | None = None
         self.kernel_max_speed = -1.0 if self.max_speed_mps is None else self.max_speed_mps
         """``max_speed_mps`` as the kernels take it (-1: each agent's own preferred speed)."""
@@ -607,19 +582,14 @@ class ORCA(HumanPolicy):
         """New velocities ``(m, 2)`` float64 for stacked human observations ``(m, D)``."""
         dt = self.time_step_s
         if dt is None:
-            raise ValueError(
-                "ORCA needs the time step: call bind(spec) with the environment's CrowdSpec "
-                "first, or build it with ORCA(time_step_s=...)"
-            )
+            raise ValueError("ORCA needs the time step: call bind(spec) with the environment's CrowdSpec "
+                             "first, or build it with ORCA(time_step_s=...)")
         if type(obs) is not np.ndarray:
             obs = np.asarray(obs, dtype=np.float32)
         shape = obs.shape
         expected = self._obs_dim
-        if len(shape) != 2 or (
-            shape[1] != expected
-            if expected is not None
-            else (shape[1] < SELF_DIM or (shape[1] - SELF_DIM) % NEIGHBOR_DIM)
-        ):
+        if len(shape) != 2 or (shape[1] != expected if expected is not None
+                               else (shape[1] < SELF_DIM or (shape[1] - SELF_DIM) % NEIGHBOR_DIM)):
             want = (f"(m, {expected})" if expected is not None
                     else f"(m, {SELF_DIM} + {NEIGHBOR_DIM}*K)")
             raise ValueError(f"ORCA.act expects human observations of shape {want}, got {shape}")
@@ -635,13 +605,8 @@ class ORCA(HumanPolicy):
             ob.node_right, ob.root)
 
     def params(self) -> dict[str, Any]:
-        return {
-            "neighbor_dist_m": self.neighbor_dist_m,
-            "max_neighbors": self.max_neighbors,
-            "time_horizon_s": self.time_horizon_s,
-            "time_horizon_obst_s": self.time_horizon_obst_s,
-            "radius_margin_m": self.radius_margin_m,
-            "safety_space_m": self.safety_space_m,
-            "max_speed_mps": self.max_speed_mps,
-            "obstacles": [list(map(list, o)) for o in self.obstacles],
-        }
+        return {"neighbor_dist_m": self.neighbor_dist_m, "max_neighbors": self.max_neighbors,
+                "time_horizon_s": self.time_horizon_s, "time_horizon_obst_s": self.time_horizon_obst_s,
+                "radius_margin_m": self.radius_margin_m, "safety_space_m": self.safety_space_m,
+                "max_speed_mps": self.max_speed_mps,
+                "obstacles": [list(map(list, o)) for o in self.obstacles]}

@@ -161,3 +161,46 @@ def test_imports_inside_functions_are_seen(tmp_path):
         "import numpy\n\ndef f():\n    from crowdnav_mz import y\n    from crowdnav_mz.agents.z import g\n")
     assert imports_of("crowdnav_mz.x", mods["crowdnav_mz.x"], mods) == {"crowdnav_mz.y",
                                                                         "crowdnav_mz.agents.z"}
+
+
+def private_reads(name: str, path: Path, mods: dict[str, Path]) -> list[str]:
+    """``_names`` that ``name`` takes from another project module: ``from m import _x`` (a
+    private module itself, such as ``crowdnav_mz._kernels``, may be imported as a whole) and
+    ``m._x`` through a name bound to a project module."""
+    tree = ast.parse(path.read_text(), str(path))
+    bound: dict[str, str] = {}
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("crowdnav_mz"):
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                if sub in mods:
+                    bound[a.asname or a.name] = sub
+                elif a.name.startswith("_") and node.module != name:
+                    found.append(f"from {node.module} import {a.name}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name in mods and a.asname:
+                    bound[a.asname] = a.name
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                and node.value.id in bound and node.attr.startswith("_")
+                and not node.attr.startswith("__")):
+            found.append(f"{bound[node.value.id]}.{node.attr}")
+    return found
+
+
+def test_no_module_reads_another_modules_private_names():
+    mods = project_modules()
+    offenders = [f"{m}: {r}" for m, f in mods.items() for r in private_reads(m, f, mods)]
+    assert offenders == []
+
+
+def test_private_reads_are_seen(tmp_path):
+    path = tmp_path / "x.py"
+    path.write_text("from crowdnav_mz.env import _wrap, ROBOT\nfrom crowdnav_mz import _kernels as k\n"
+                    "from crowdnav_mz import rendering\n\ndef f():\n    return rendering._font(3), k.observe\n")
+    mods = {"crowdnav_mz.x": path, "crowdnav_mz.env": path, "crowdnav_mz._kernels": path,
+            "crowdnav_mz.rendering": path}
+    assert private_reads("crowdnav_mz.x", path, mods) == ["from crowdnav_mz.env import _wrap",
+                                                          "crowdnav_mz.rendering._font"]
