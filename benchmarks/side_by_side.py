@@ -1,7 +1,7 @@
 """The speed benchmarks of this tree and of an earlier commit, side by side in one run.
 
 Rerun: ``python benchmarks/side_by_side.py --rev 0ab302d [--rounds 3] [--steps 5000]
-[--repeats 500] [--out results.json]``
+[--repeats 500] [--benchmarks env_throughput,decision_latency] [--out results.json]``
 
 Installs ``--rev`` (``git archive``) into a throw-away virtual environment that shares this
 interpreter's packages, then runs ``benchmarks/env_throughput.py`` and
@@ -60,14 +60,19 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=5000, help="env_throughput --steps")
     p.add_argument("--crowds", default="orca,social_force,learned", help="env_throughput --crowds")
     p.add_argument("--repeats", type=int, default=500, help="decision_latency --repeats")
+    p.add_argument("--benchmarks", default=",".join(BENCHMARKS), help="which, comma-separated")
     p.add_argument("--out", default=None)
     a = p.parse_args()
+    unknown = set(a.benchmarks.split(",")) - set(BENCHMARKS)
+    if unknown:
+        p.error(f"unknown benchmark(s) {', '.join(sorted(unknown))}; known: {', '.join(BENCHMARKS)}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         trees = {"before": (install(a.rev, tmp), tmp / "tree"), "now": (Path(sys.executable), ROOT)}
         times: dict[tuple, dict[str, list[float]]] = {}
         for k in range(a.rounds):
-            for name, (extra, key, value) in BENCHMARKS.items():
+            for name in a.benchmarks.split(","):
+                extra, key, value = BENCHMARKS[name]
                 for tree, (python, root) in trees.items():
                     out = tmp / f"{name}-{tree}-{k}.json"
                     for r in run(python, root / "benchmarks" / f"{name}.py", extra(a), out, tmp):
