@@ -21,6 +21,13 @@ ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_huma
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
 model on the same test seeds and prints one table row per model — how a robot trained with one
 crowd fares against the others; ``--json`` then holds one summary per model.
+
+``--robot-visible`` makes the robot visible to the crowd, whichever model it is (the scenario
+override ``robot__visible=True``): the robot then fills a neighbour slot of every human's
+observation (``N_IS_ROBOT = 1``, :mod:`crowdnav_mz.spaces`) and each crowd model treats it as it
+treats a neighbour — ORCA as a reciprocal ORCA agent, social force as a repulsive agent, the
+learned crowd as a neighbour slot flagged robot, a plug-in as its own code says; the linear crowd
+ignores every neighbour. Without it the scenario decides (the paper's scenarios hide the robot).
 """
 
 from __future__ import annotations
@@ -59,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--humans-checkpoint", default=None,
                    help="for --humans learned: a crowd checkpoint of train_humans (best.pt/last.pt)"
                         " instead of the shipped model")
+    p.add_argument("--robot-visible", action="store_true",
+                   help="make the robot visible to the crowd (a neighbour slot of every human)"
+                        " whatever the scenario says; default: the scenario's setting")
     p.add_argument("--episodes", type=int, default=1000, help="number of test episodes")
     p.add_argument("--first-seed", type=int, default=0, help="first test seed")
     p.add_argument("--json", default=None, help="write the metrics as JSON to this path")
@@ -88,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("give one of --robot, --checkpoint, --pretrained and --paper-tables")
     if args.compile and not (args.checkpoint or args.pretrained or args.paper_tables):
         p.error("--compile applies to a trained robot (--checkpoint PATH or --pretrained NAME)")
+    if args.robot_visible and args.paper_tables:
+        p.error("--paper-tables follows the paper's protocol (the robot invisible to the crowd);"
+                " use --pretrained NAME --robot-visible")
     if args.markdown and not args.paper_tables:
         p.error("--markdown applies to --paper-tables")
     if args.paper_tables:
@@ -109,8 +122,10 @@ def main(argv: list[str] | None = None) -> int:
 
             crowds = [Learned(checkpoint=args.humans_checkpoint) if c == "learned" else c
                       for c in crowds]
+        overrides = {"robot__visible": True} if args.robot_visible else {}
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
-                            progress=not args.no_progress, workers=args.workers) for c in crowds]
+                            progress=not args.no_progress, workers=args.workers, **overrides)
+                   for c in crowds]
         if len(results) == 1:
             print(format_summary(results[0]["summary"]))
             out = results[0] if args.per_episode else {"summary": results[0]["summary"]}

@@ -186,7 +186,8 @@ def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes
     summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
                                 s.reward.discomfort_dist_m)
     summary.update({"scenario": s.name, "humans": _name(humans or s.crowd.policy),
-                    "robot": _name(robot), "first_seed": first_seed, "split": "test",
+                    "robot": _name(robot), "robot_visible": s.robot.visible,
+                    "first_seed": first_seed, "split": "test",
                     "wall_clock_s": time.perf_counter() - t0})
     return {"summary": summary, "episodes": [r.to_dict() for r in records]}
 
@@ -201,8 +202,8 @@ def format_summary(s: dict[str, Any]) -> str:
     nav = s["navigation_time_s"]
     disc = s["discomfort_mean_min_distance_m"]
     lines = [
-        f"robot {s['robot']} | scenario {s['scenario']} | crowd {s['humans']} | "
-        f"{s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
+        f"robot {s['robot']} ({_visibility(s)}) | scenario {s['scenario']} | crowd {s['humans']}"
+        f" | {s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
         f"  success        {rate('success')}",
         f"  collision      {rate('collision')}",
         f"  timeout        {rate('timeout')}",
@@ -225,6 +226,10 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _visibility(s: dict[str, Any]) -> str:
+    return "visible to the crowd" if s.get("robot_visible") else "invisible to the crowd"
+
+
 def _num(x: float, fmt: str) -> str:
     return "n/a" if math.isnan(x) else ("inf" if math.isinf(x) else format(x, fmt))
 
@@ -232,7 +237,8 @@ def _num(x: float, fmt: str) -> str:
 def format_table(summaries: list[dict[str, Any]]) -> str:
     """One row per summary (crowd model): the robot against several crowds on the same seeds."""
     s0 = summaries[0]
-    head = (f"robot {s0['robot']} | scenario {s0['scenario']} | {s0['episodes']} test episodes"
+    head = (f"robot {s0['robot']} ({_visibility(s0)}) | scenario {s0['scenario']}"
+            f" | {s0['episodes']} test episodes"
             f" per crowd (seeds {s0['first_seed']}..{s0['first_seed'] + s0['episodes'] - 1})")
     cols = ["crowd", "success % [95% CI]", "collision %", "timeout %", "nav time s", "avg return",
             "discomfort %", "path m", "min dist m", "pers. space %", "|jerk|", "TTC<1s %"]
