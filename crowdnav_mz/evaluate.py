@@ -28,6 +28,12 @@ observation (``N_IS_ROBOT = 1``, :mod:`crowdnav_mz.spaces`) and each crowd model
 treats a neighbour — ORCA as a reciprocal ORCA agent, social force as a repulsive agent, the
 learned crowd as a neighbour slot flagged robot, a plug-in as its own code says; the linear crowd
 ignores every neighbour. Without it the scenario decides (the paper's scenarios hide the robot).
+
+``--crowd-cost`` also runs every seed without the robot (the same spawns, goals and crowd seed;
+the robot parked outside the scene and unseen) and reports the robot's cost to the crowd: per
+human, the extra time to its goal and the extra path walked, with 95 % intervals over episodes,
+its closest approach to the robot and the steps the robot spent in its personal space
+(:func:`crowdnav_mz.evaluation.crowd_cost`). A robot the crowd does not see costs it nothing.
 """
 
 from __future__ import annotations
@@ -69,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot-visible", action="store_true",
                    help="make the robot visible to the crowd (a neighbour slot of every human)"
                         " whatever the scenario says; default: the scenario's setting")
+    p.add_argument("--crowd-cost", action="store_true",
+                   help="also run each seed without the robot and report the robot's cost to the"
+                        " crowd (extra time to goal and path per human, intrusions)")
     p.add_argument("--episodes", type=int, default=1000, help="number of test episodes")
     p.add_argument("--first-seed", type=int, default=0, help="first test seed")
     p.add_argument("--json", default=None, help="write the metrics as JSON to this path")
@@ -101,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.robot_visible and args.paper_tables:
         p.error("--paper-tables follows the paper's protocol (the robot invisible to the crowd);"
                 " use --pretrained NAME --robot-visible")
+    if args.crowd_cost and args.paper_tables:
+        p.error("--crowd-cost applies to one robot (--robot, --checkpoint or --pretrained)")
     if args.markdown and not args.paper_tables:
         p.error("--markdown applies to --paper-tables")
     if args.paper_tables:
@@ -124,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                       for c in crowds]
         overrides = {"robot__visible": True} if args.robot_visible else {}
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
-                            progress=not args.no_progress, workers=args.workers, **overrides)
+                            progress=not args.no_progress, workers=args.workers,
+                            crowd_cost=args.crowd_cost, **overrides)
                    for c in crowds]
         if len(results) == 1:
             print(format_summary(results[0]["summary"]))

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from crowdnav_mz import metrics
+from crowdnav_mz.human_env import PARKED_ROBOT
 from crowdnav_mz.scenario import load_scenario
 from crowdnav_mz.wrappers import RobotEnv
 
@@ -50,8 +51,12 @@ def make_robot(name: str, **params: Any):
 
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
                  first_seed: int = 0, split: str = "test", progress: bool = True,
-                 workers: int = 1, **overrides: Any) -> list[metrics.EpisodeRecord]:
+                 workers: int = 1, crowd_cost: bool = False,
+                 **overrides: Any) -> list[metrics.EpisodeRecord]:
     """Run ``episodes`` episodes of ``robot`` (seeds ``first_seed …``) and return their records.
+
+    ``crowd_cost`` also runs each seed without the robot and records, per human, the robot's
+    cost to it (``EpisodeRecord.crowd_cost``, see :func:`crowd_cost`).
 
     ``workers > 1`` runs blocks of episodes in that many processes (spawned; the robot and the
     crowd model are pickled to them, one torch thread each). Every episode depends only on its
@@ -80,12 +85,14 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
 
     try:
         if workers == 1:
-            env = _episode_env(robot, scenario, humans, split, overrides)
+            env, without = _episode_envs(robot, scenario, humans, split, overrides, crowd_cost)
             try:
                 for seed in seeds:
-                    done([_run_episode(env, robot, seed)])
+                    done([_run_episode(env, robot, seed, without)])
             finally:
                 env.close()
+                if without is not None:
+                    without.close()
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
@@ -98,8 +105,8 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             blocks = [seeds[k:k + size] for k in range(0, episodes, size)]
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, b)
-                           for b in blocks]
+                futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, b,
+                                       crowd_cost) for b in blocks]
                 for f in futures:                      # in seed order
                     done(f.result())
     finally:
@@ -119,11 +126,25 @@ def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: 
     return env
 
 
-def _run_episode(env: RobotEnv, robot: Any, seed: int) -> metrics.EpisodeRecord:
+def _episode_envs(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
+                  crowd_cost: bool) -> tuple[RobotEnv, RobotEnv | None]:
+    """The robot's env and, for ``crowd_cost``, the same scenario without it: the robot
+    invisible to the crowd (it is parked outside the scene by :func:`_without_robot`)."""
+    env = _episode_env(robot, scenario, humans, split, overrides)
+    if not crowd_cost:
+        return env, None
+    return env, RobotEnv(scenario, humans=humans, split=split,
+                         **{**overrides, "robot__kinematics": env.env.kinematics,
+                            "robot__visible": False})
+
+
+def _run_episode(env: RobotEnv, robot: Any, seed: int,
+                 without: RobotEnv | None = None) -> metrics.EpisodeRecord:
     obs, info = env.reset(seed=seed)
     robot.reset(seed)
-    rewards, dmins = [], []
+    rewards, dmins, gaps = [], [], []
     world = env.env.world
+    goals = env.env.human_goals.copy()
     pos, vel = [world.position.copy()], [world.velocity.copy()]
     while True:
         obs, reward, terminated, truncated, info = env.step(robot.act(obs))
@@ -131,14 +152,36 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int) -> metrics.EpisodeRecord:
         dmins.append(float(info["min_distance_m"]))
         pos.append(world.position.copy())
         vel.append(world.velocity.copy())
+        if without is not None:
+            gaps.append(world.closest_approach_to(0, slice(1, None)))
         if terminated or truncated:
             break
     P, V = np.array(pos), np.array(vel)
     social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:],
                                     world.radius[0] + world.radius[1:], dmins,
                                     env.env.dt, info["event"], info["time_s"])
+    cost = None
+    if without is not None:
+        cost = _human_costs(P[:, 1:], np.array(gaps), _without_robot(without, seed), goals,
+                            world.radius[1:], env.env.dt, info["time_s"])
     return metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
-                                 rewards=rewards, min_distances_m=dmins, social=social)
+                                 rewards=rewards, min_distances_m=dmins, social=social,
+                                 crowd_cost=cost)
+
+
+def _without_robot(env: RobotEnv, seed: int) -> np.ndarray:
+    """Human positions ``(steps + 1, n, 2)`` of episode ``seed`` with the robot parked outside
+    the scene (``PARKED_ROBOT``), at rest and unseen, until the time limit."""
+    env.reset(seed=seed)
+    env.env.set_state(robot_position=PARKED_ROBOT, robot_velocity=(0.0, 0.0))
+    stop = np.zeros(2, np.float32) if env.env.kinematics == "velocity" else 0
+    world = env.env.world
+    track = [world.position[1:].copy()]
+    while True:
+        _, _, terminated, truncated, _ = env.step(stop)
+        track.append(world.position[1:].copy())
+        if terminated or truncated:
+            return np.array(track)
 
 
 def episode_trajectory(robot: Any, scenario: Any = "complex", humans: Any = None, seed: int = 0,
@@ -163,25 +206,127 @@ def episode_trajectory(robot: Any, scenario: Any = "complex", humans: Any = None
         env.close()
 
 
+def crowd_cost(robot: Any, scenario: Any = "complex", humans: Any = None, seed: int = 0,
+               split: str = "test", **overrides: Any) -> dict[str, Any]:
+    """The robot's cost to the crowd in one episode, from the crowd's side.
+
+    The seed is run twice: once with the robot, as :func:`run_episodes` plays it, and once
+    without it — the same seed, so the same spawns, goals and crowd-model seed, with the robot
+    invisible to the crowd and parked outside the scene at rest (``PARKED_ROBOT``) until the
+    time limit. For each human, over the robot's episode (``time_s``, its end):
+
+    * ``arrived_s`` / ``arrived_without_s``: when it first came within its radius of its first
+      goal with / without the robot (None: not within the robot's episode / the time limit);
+    * ``extra_time_s``, ``extra_path_m``: the extra time to that goal and the extra path walked
+      to it, where it arrived in both runs (None otherwise);
+    * ``censored``: it arrived without the robot before the robot's episode ended but not with
+      it; ``extra_time_s`` is then at least ``time_s − arrived_without_s``
+      (``extra_time_lower_bound_s``);
+    * ``min_distance_to_robot_m``: its closest surface distance to the robot during the episode
+      (linear motion over each step);
+    * ``intrusion_steps``: the steps in which the robot came within
+      :data:`crowdnav_mz.metrics.PERSONAL_SPACE_M` of it (surface to surface), counted on the
+      human's side.
+
+    A robot the crowd does not see costs it nothing: both runs move the humans alike.
+    """
+    rec = run_episodes(robot, scenario, humans, 1, seed, split, progress=False, crowd_cost=True,
+                       **overrides)[0]
+    return {"seed": seed, "event": rec.event, "time_s": rec.time_s, "humans": rec.crowd_cost}
+
+
+def _human_costs(with_robot: np.ndarray, gaps: np.ndarray, alone: np.ndarray, goals: np.ndarray,
+                 radius: np.ndarray, dt: float, end_s: float) -> list[dict[str, Any]]:
+    """:func:`crowd_cost`'s per-human records from the humans' tracks with the robot
+    ``(steps + 1, n, 2)``, their surface gaps to it per step ``(steps, n)`` and their tracks
+    without it."""
+    out = []
+    for i in range(with_robot.shape[1]):
+        k = _first_arrival(with_robot[:, i], goals[i], radius[i])
+        k0 = _first_arrival(alone[:, i], goals[i], radius[i])
+        both = k is not None and k0 is not None
+        censored = k is None and k0 is not None and k0 * dt <= end_s
+        out.append({
+            "arrived_s": None if k is None else k * dt,
+            "arrived_without_s": None if k0 is None else k0 * dt,
+            "extra_time_s": (k - k0) * dt if both else None,
+            "extra_path_m": (_path_length(with_robot[:k + 1, i]) - _path_length(alone[:k0 + 1, i])
+                             if both else None),
+            "censored": censored,
+            "extra_time_lower_bound_s": end_s - k0 * dt if censored else None,
+            "min_distance_to_robot_m": float(gaps[:, i].min()) if len(gaps) else math.inf,
+            "intrusion_steps": int((gaps[:, i] < metrics.PERSONAL_SPACE_M).sum()),
+        })
+    return out
+
+
+def _first_arrival(track: np.ndarray, goal: np.ndarray, radius: float) -> int | None:
+    """The first step index ``k >= 1`` at which ``track[k]`` is within ``radius`` of ``goal``."""
+    inside = np.flatnonzero(np.hypot(*(track[1:] - goal).T) < radius)
+    return int(inside[0]) + 1 if len(inside) else None
+
+
+def _path_length(track: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(track, axis=0).T).sum())
+
+
+def crowd_cost_summary(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`crowd_cost` records pooled: the extra time to goal and extra path of the humans
+    that arrived in both runs, averaged within each episode and then over the episodes, with a
+    95 % Student-t interval over the episode means (episodes as clusters); the share of those
+    humans delayed at all (> 1e-9 s); the censored humans; and, over every human, the mean
+    closest distance to the robot and intrusion steps."""
+    from scipy import stats
+
+    humans = [h for e in episodes for h in e["humans"]]
+    both = [h for h in humans if h["extra_time_s"] is not None]
+
+    def mean_ci(key: str) -> tuple[float, list[float]]:
+        per_episode = [np.mean(v) for e in episodes
+                       if (v := [h[key] for h in e["humans"] if h[key] is not None])]
+        if not per_episode:
+            return math.nan, [math.nan, math.nan]
+        m = float(np.mean(per_episode))
+        if len(per_episode) < 2 or np.ptp(per_episode) == 0:
+            return m, [m, m]
+        lo, hi = stats.t.interval(0.95, len(per_episode) - 1, loc=np.mean(per_episode),
+                                  scale=stats.sem(per_episode))
+        return m, [float(lo), float(hi)]
+
+    extra_t, extra_t_ci = mean_ci("extra_time_s")
+    extra_p, extra_p_ci = mean_ci("extra_path_m")
+    return {"episodes": len(episodes), "humans": len(humans), "humans_arrived_both": len(both),
+            "extra_time_to_goal_s": extra_t, "extra_time_to_goal_ci95": extra_t_ci,
+            "extra_path_m": extra_p, "extra_path_ci95": extra_p_ci,
+            "delayed_frac": (sum(h["extra_time_s"] > 1e-9 for h in both) / len(both)
+                             if both else math.nan),
+            "censored": sum(h["censored"] for h in humans),
+            "min_distance_to_robot_m": float(np.mean([h["min_distance_to_robot_m"] for h in humans])),
+            "intrusion_steps_per_human": float(np.mean([h["intrusion_steps"] for h in humans]))}
+
+
 def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
-               seeds: list[int]) -> list[metrics.EpisodeRecord]:
+               seeds: list[int], crowd_cost: bool = False) -> list[metrics.EpisodeRecord]:
     """Worker side of :func:`run_episodes`: one block of seeds, one torch thread."""
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
-    env = _episode_env(robot, scenario, humans, split, overrides)
+    env, without = _episode_envs(robot, scenario, humans, split, overrides, crowd_cost)
     try:
-        return [_run_episode(env, robot, seed) for seed in seeds]
+        return [_run_episode(env, robot, seed, without) for seed in seeds]
     finally:
         env.close()
+        if without is not None:
+            without.close()
 
 
 def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
              first_seed: int = 0, progress: bool = True, workers: int = 1,
-             **overrides: Any) -> dict[str, Any]:
-    """Run the episodes and summarise them (SPEC section 6)."""
+             crowd_cost: bool = False, **overrides: Any) -> dict[str, Any]:
+    """Run the episodes and summarise them (SPEC section 6); with ``crowd_cost`` the summary
+    also holds the robot's cost to the crowd (:func:`crowd_cost_summary`)."""
     t0 = time.perf_counter()
     records = run_episodes(robot, scenario, humans, episodes, first_seed, progress=progress,
-                           workers=workers, **overrides)
+                           workers=workers, crowd_cost=crowd_cost, **overrides)
     s = load_scenario(scenario, **overrides)
     summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
                                 s.reward.discomfort_dist_m)
@@ -189,6 +334,8 @@ def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes
                     "robot": _name(robot), "robot_visible": s.robot.visible,
                     "first_seed": first_seed, "split": "test",
                     "wall_clock_s": time.perf_counter() - t0})
+    if crowd_cost:
+        summary["crowd_cost"] = crowd_cost_summary([{"humans": r.crowd_cost} for r in records])
     return {"summary": summary, "episodes": [r.to_dict() for r in records]}
 
 
@@ -223,6 +370,20 @@ def format_summary(s: dict[str, Any]) -> str:
             f"  min time to collision: median {_num(so['median_min_ttc_s'], '.2f')} s,"
             f" {100 * so['ttc_below_1s_frac']:.1f} % of episodes below {metrics.TTC_ALERT_S:g} s",
         ]
+    cc = s.get("crowd_cost")
+    if cc:
+        lo, hi = cc["extra_time_to_goal_ci95"]
+        plo, phi = cc["extra_path_ci95"]
+        lines += [
+            f"  cost to the crowd (each seed also run without the robot; {cc['humans_arrived_both']}"
+            f" of {cc['humans']} humans reached their goal in both, {cc['censored']} only without it):",
+            f"    extra time to goal {_num(cc['extra_time_to_goal_s'], '.3f')} s"
+            f" [{_num(lo, '.3f')}, {_num(hi, '.3f')}] per human,"
+            f" {_num(100 * cc['delayed_frac'], '.1f')} % of them delayed",
+            f"    extra path {_num(cc['extra_path_m'], '.3f')} m [{_num(plo, '.3f')}, {_num(phi, '.3f')}]",
+            f"    closest to the robot {cc['min_distance_to_robot_m']:.3f} m (mean over humans),"
+            f" robot in personal space {cc['intrusion_steps_per_human']:.2f} steps per human",
+        ]
     return "\n".join(lines)
 
 
@@ -242,6 +403,9 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
             f" per crowd (seeds {s0['first_seed']}..{s0['first_seed'] + s0['episodes'] - 1})")
     cols = ["crowd", "success % [95% CI]", "collision %", "timeout %", "nav time s", "avg return",
             "discomfort %", "path m", "min dist m", "pers. space %", "|jerk|", "TTC<1s %"]
+    cost = all("crowd_cost" in s for s in summaries)
+    if cost:
+        cols.append("crowd extra time s [95% CI]")
     rows = []
     for s in summaries:
         lo, hi = s["success_ci95"]
@@ -250,6 +414,11 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
                      f"{100 * s['collision_rate']:.1f}", f"{100 * s['timeout_rate']:.1f}",
                      "n/a" if math.isnan(nav) else f"{nav:.2f}", f"{s['average_return']:.3f}",
                      f"{100 * s['discomfort_frequency']:.2f}", *_social_cells(s.get("social"))])
+        if cost:
+            cc = s["crowd_cost"]
+            lo, hi = cc["extra_time_to_goal_ci95"]
+            rows[-1].append(f"{_num(cc['extra_time_to_goal_s'], '.3f')} [{_num(lo, '.3f')},"
+                            f" {_num(hi, '.3f')}]")
     widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
     return "\n".join([head, fmt.format(*cols), *(fmt.format(*r) for r in rows)])

@@ -58,9 +58,15 @@ class EpisodeRecord:
     min_distances_m: list[float] = field(default_factory=list)
     social: dict[str, float] = field(default_factory=dict)
     """:func:`social_metrics` of the episode (empty when not recorded)."""
+    crowd_cost: list[dict[str, Any]] | None = None
+    """Per human, the robot's cost to it (:func:`crowdnav_mz.evaluation.crowd_cost`), when
+    measured."""
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if d["crowd_cost"] is None:
+            del d["crowd_cost"]
+        return d
 
 
 def time_to_collision(rel_pos: np.ndarray, rel_vel: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
