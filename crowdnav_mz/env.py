@@ -102,7 +102,13 @@ Episode End
   radii, or the robot's swept circle touching an obstacle) — checked first; success (the robot's
   end-of-step position within its radius of the goal).
 * Truncation (robot): the time limit (``time_limit_s / time_step_s`` steps) without either.
-* Humans are truncated whenever the robot's episode ends: the episode ends for all at once.
+* Humans are truncated whenever the robot's episode ends: the episode ends for all at once —
+  with ``episode_end="robot"`` (the default). With ``episode_end="time_limit"`` the robot leaves
+  ``agents`` at its termination (success or collision) and stays in the world at rest where it
+  stopped, still an agent the humans can meet (and see, when visible), while the humans go on
+  until the time limit truncates them; after it has left, ``step`` takes the humans' actions
+  only, returns the humans' entries only, and their ``event`` is ``"running"`` until the time
+  limit's ``"timeout"``.
 Human–human overlaps are not terminal. Non-stop humans (``crowd.non_stop``) that stay within
 their radius of their goal for ``goal_reach_steps`` steps get a new goal and stop (v = 0).
 
@@ -121,8 +127,9 @@ Arguments
 ``scenario`` (name, path or :class:`~crowdnav_mz.scenario.Scenario`), ``render_mode``
 (``None``, ``"rgb_array"``, ``"human"``), ``split`` (``"train"``, ``"val"``, ``"test"``: seeds of
 different splits draw from independent streams, so their episodes are disjoint by construction),
-and scenario overrides as ``table__key=value`` (``robot__kinematics="velocity"``,
-``robot__visible=True``); an unknown key raises ``ScenarioError``.
+``episode_end`` (``"robot"`` or ``"time_limit"``, see Episode End), and scenario overrides as
+``table__key=value`` (``robot__kinematics="velocity"``, ``robot__visible=True``); an unknown key
+raises ``ScenarioError``.
 
 Version History
 ---------------
@@ -147,6 +154,8 @@ Version History
     :meth:`~CrowdNavParallelEnv.draw_seed`, :meth:`~CrowdNavParallelEnv.robot_frame`,
     :attr:`~CrowdNavParallelEnv.human_speed_bounds`, :attr:`~CrowdNavParallelEnv.time_s`,
     :func:`view_extent`; ``dt`` is read-only (the scenario's time step);
+  - ``episode_end="time_limit"`` (an argument; the default ``"robot"`` is the initial
+    behaviour): the robot leaves at its termination and the humans walk on to the time limit;
   - every observation column, width and action count is named in :mod:`crowdnav_mz.spaces`
     (the tables above give the names); ``CrowdSpec`` lives there, importable from
     :mod:`crowdnav_mz.policies` as before.
@@ -170,6 +179,9 @@ from crowdnav_mz.spaces import (HUMAN_DIM, N_ACTIONS, N_ROTATIONS, N_SPEEDS, ROB
 from crowdnav_mz.world import World
 
 ROBOT = "robot_0"
+EPISODE_ENDS = ("robot", "time_limit")
+"""When an episode ends: with the robot's (the default), or at the time limit (the robot leaves
+at its termination and the humans go on)."""
 SPLITS = {"train": 0, "val": 1, "test": 2}
 SPEED_TOLERANCE = 1e-5
 """Relative slack on the ±v_pref bounds of velocity actions, for float32 rounding."""
@@ -192,7 +204,11 @@ class CrowdNavParallelEnv(ParallelEnv):
                 "render_fps": 4, "is_parallelizable": True}
 
     def __init__(self, scenario: str | Scenario = "complex", *, render_mode: str | None = None,
-                 split: str = "train", **overrides: Any) -> None:
+                 split: str = "train", episode_end: str = "robot", **overrides: Any) -> None:
+        if episode_end not in EPISODE_ENDS:
+            raise ValueError(f"episode_end must be one of {', '.join(map(repr, EPISODE_ENDS))},"
+                             f" got {episode_end!r}")
+        self.episode_end = episode_end
         self.scenario = load_scenario(scenario, **overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None,"
@@ -372,16 +388,23 @@ class CrowdNavParallelEnv(ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        if actions.keys() != self._agent_set:
-            missing = [a for a in self.possible_agents if a not in actions]
+        robot_in = self.agents[0] == ROBOT
+        if actions.keys() != (self._agent_set if robot_in else self._agent_set - {ROBOT}):
+            missing = [a for a in self.agents if a not in actions]
             unknown = [a for a in actions if a not in self._agent_set]
             if unknown:
                 raise KeyError(f"unknown agent(s) in actions: {', '.join(map(repr, unknown))}")
+            if not missing:
+                raise KeyError(f"{ROBOT} has left the episode (episode_end='time_limit'); give the"
+                               " humans' actions only")
             raise KeyError(f"missing action(s) for: {', '.join(missing)}")
         w = self.world
         n = self.n_humans
         velocity = np.empty((n + 1, 2))
-        velocity[0], heading, speed_limited = self._robot_velocity(actions[ROBOT])
+        if robot_in:
+            velocity[0], heading, speed_limited = self._robot_velocity(actions[ROBOT])
+        else:
+            velocity[0], heading, speed_limited = 0.0, float(w.heading[0]), False
         if n:
             velocity[1:] = self._human_velocities(actions)
         w.heading[0] = heading
@@ -397,11 +420,15 @@ class CrowdNavParallelEnv(ParallelEnv):
         k_min = int(np.argmin(d_h)) if n else -1
         d_min = float(d_h[k_min]) if n else math.inf
         collided_with = None
-        if d_min < 0.0:
+        if not robot_in:
+            pass
+        elif d_min < 0.0:
             collided_with = self.human_agents[k_min]
         elif w.has_obstacles and w.obstacle_contact_during_step(0):
             collided_with = "obstacle"
-        if collided_with is not None:
+        if not robot_in:
+            event, terminal = ("timeout" if self.step_count >= s.max_steps else "running"), 0.0
+        elif collided_with is not None:
             event, terminal = "collision", rw.collision
         elif d_goal_after < self.robot_radius:
             event, terminal = "success", rw.success
@@ -429,20 +456,27 @@ class CrowdNavParallelEnv(ParallelEnv):
                     w.velocity[i + 1] = 0.0
                     self._reach_count[i] = 0
 
-        done = event != "running"
+        robot_ended = event in ("collision", "success")
+        stays = robot_ended and self.episode_end == "time_limit"
+        done = event != "running" and not stays
+        crowd_event = "running" if stays else event
         terminated = dict.fromkeys(self.agents, False)
         truncated = dict.fromkeys(self.agents, done)
-        if event == "collision" or event == "success":
+        if robot_ended:
             terminated[ROBOT] = True
             truncated[ROBOT] = False
         obs = self._observe()
         collided = ((h_gap < 0.0) | (d_h < 0.0)).tolist() if n else []
-        infos = {a: {"event": event, "goal_reached": g, "collided": c}
+        infos = {a: {"event": crowd_event, "goal_reached": g, "collided": c}
                  for a, g, c in zip(self.human_agents, goal_reached.tolist(), collided)}
-        infos[ROBOT] = {"event": event, "time_s": t, "min_distance_m": d_min,
-                        "discomfort": d_min < rw.discomfort_dist_m, "progress_m": progress,
-                        "collided_with": collided_with, "speed_limited": speed_limited}
-        self._last_event = event
+        if robot_in:
+            infos[ROBOT] = {"event": event, "time_s": t, "min_distance_m": d_min,
+                            "discomfort": d_min < rw.discomfort_dist_m, "progress_m": progress,
+                            "collided_with": collided_with, "speed_limited": speed_limited}
+            self._last_event = event
+        else:
+            del obs[ROBOT], rewards[ROBOT]
+            self._last_event = event if event == "timeout" else self._last_event
         if self.render_mode:
             self._trail.append(w.position.copy())
             del self._trail[:-8]
@@ -450,6 +484,9 @@ class CrowdNavParallelEnv(ParallelEnv):
                 self.render()
         if done:
             self.agents = []
+        elif stays:
+            self.agents = list(self.human_agents)
+            w.velocity[0] = 0.0
         return obs, rewards, terminated, truncated, infos
 
     def _robot_velocity(self, action: Any) -> tuple[np.ndarray, float, bool]:
