@@ -115,12 +115,13 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
     return records
 
 
-def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict) -> RobotEnv:
+def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
+                 **env_options: Any) -> RobotEnv:
     overrides = dict(overrides)
     kinematics = getattr(robot, "kinematics", None)
     if kinematics is not None:
         overrides.setdefault("robot__kinematics", kinematics)
-    env = RobotEnv(scenario, humans=humans, split=split, **overrides)
+    env = RobotEnv(scenario, humans=humans, split=split, **env_options, **overrides)
     if hasattr(robot, "bind"):
         robot.bind(env.env)
     return env
@@ -129,10 +130,12 @@ def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: 
 def _episode_envs(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
                   crowd_cost: bool) -> tuple[RobotEnv, RobotEnv | None]:
     """The robot's env and, for ``crowd_cost``, the same scenario without it: the robot
-    invisible to the crowd (it is parked outside the scene by :func:`_without_robot`)."""
-    env = _episode_env(robot, scenario, humans, split, overrides)
+    invisible to the crowd (it is parked outside the scene by :func:`_without_robot`). For
+    ``crowd_cost`` the robot's env lets the humans walk on to the time limit after the robot's
+    episode (``episode_end="time_limit"``; the robot's own steps are the same)."""
     if not crowd_cost:
-        return env, None
+        return _episode_env(robot, scenario, humans, split, overrides), None
+    env = _episode_env(robot, scenario, humans, split, overrides, episode_end="time_limit")
     return env, RobotEnv(scenario, humans=humans, split=split,
                          **{**overrides, "robot__kinematics": env.env.kinematics,
                             "robot__visible": False})
@@ -162,8 +165,13 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int,
                                     env.env.dt, info["event"], info["time_s"])
     cost = None
     if without is not None:
-        cost = _human_costs(P[:, 1:], np.array(gaps), _without_robot(without, seed), goals,
-                            world.radius[1:], env.env.dt, info["time_s"])
+        humans = [P[:, 1:]]
+        while env.env.agents:             # the humans walk on; the robot stands where it ended
+            env.env.step(dict(zip(env.env.human_agents, env.human_actions())))
+            humans.append(world.position[None, 1:].copy())
+            gaps.append(world.closest_approach_to(0, slice(1, None)))
+        cost = _human_costs(np.concatenate(humans), np.array(gaps), _without_robot(without, seed),
+                            goals, world.radius[1:], env.env.dt)
     return metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
                                  rewards=rewards, min_distances_m=dmins, social=social,
                                  crowd_cost=cost)
@@ -210,21 +218,21 @@ def crowd_cost(robot: Any, scenario: Any = "complex", humans: Any = None, seed: 
                split: str = "test", **overrides: Any) -> dict[str, Any]:
     """The robot's cost to the crowd in one episode, from the crowd's side.
 
-    The seed is run twice: once with the robot, as :func:`run_episodes` plays it, and once
-    without it — the same seed, so the same spawns, goals and crowd-model seed, with the robot
-    invisible to the crowd and parked outside the scene at rest (``PARKED_ROBOT``) until the
-    time limit. For each human, over the robot's episode (``time_s``, its end):
+    The seed is run twice, both times to the time limit: with the robot, as :func:`run_episodes`
+    plays it, the humans walking on after the robot's episode ends with the robot standing where
+    it stopped (``episode_end="time_limit"``); and without it — the same seed, so the same
+    spawns, goals and crowd-model seed, with the robot invisible to the crowd and parked outside
+    the scene at rest (``PARKED_ROBOT``). For each human:
 
     * ``arrived_s`` / ``arrived_without_s``: when it first came within its radius of its first
-      goal with / without the robot (None: not within the robot's episode / the time limit);
+      goal with / without the robot (None: not within the time limit);
     * ``extra_time_s``, ``extra_path_m``: the extra time to that goal and the extra path walked
       to it, where it arrived in both runs (None otherwise);
-    * ``censored``: it arrived without the robot before the robot's episode ended but not with
-      it; ``extra_time_s`` is then at least ``time_s − arrived_without_s``
-      (``extra_time_lower_bound_s``);
-    * ``min_distance_to_robot_m``: its closest surface distance to the robot during the episode
-      (linear motion over each step);
-    * ``intrusion_steps``: the steps in which the robot came within
+    * ``censored``: it arrived without the robot but not with it; ``extra_time_s`` is then at
+      least the time limit minus ``arrived_without_s`` (``extra_time_lower_bound_s``);
+    * ``min_distance_to_robot_m``: its closest surface distance to the robot (linear motion
+      over each step);
+    * ``intrusion_steps``: the steps in which the robot was within
       :data:`crowdnav_mz.metrics.PERSONAL_SPACE_M` of it (surface to surface), counted on the
       human's side.
 
@@ -236,16 +244,17 @@ def crowd_cost(robot: Any, scenario: Any = "complex", humans: Any = None, seed: 
 
 
 def _human_costs(with_robot: np.ndarray, gaps: np.ndarray, alone: np.ndarray, goals: np.ndarray,
-                 radius: np.ndarray, dt: float, end_s: float) -> list[dict[str, Any]]:
+                 radius: np.ndarray, dt: float) -> list[dict[str, Any]]:
     """:func:`crowd_cost`'s per-human records from the humans' tracks with the robot
     ``(steps + 1, n, 2)``, their surface gaps to it per step ``(steps, n)`` and their tracks
-    without it."""
+    without it, both to the time limit."""
+    end_s = (len(alone) - 1) * dt
     out = []
     for i in range(with_robot.shape[1]):
         k = _first_arrival(with_robot[:, i], goals[i], radius[i])
         k0 = _first_arrival(alone[:, i], goals[i], radius[i])
         both = k is not None and k0 is not None
-        censored = k is None and k0 is not None and k0 * dt <= end_s
+        censored = k is None and k0 is not None
         out.append({
             "arrived_s": None if k is None else k * dt,
             "arrived_without_s": None if k0 is None else k0 * dt,
