@@ -420,25 +420,22 @@ class CrowdNavParallelEnv(ParallelEnv):
         k_min = int(np.argmin(d_h)) if n else -1
         d_min = float(d_h[k_min]) if n else math.inf
         collided_with = None
-        if not robot_in:
-            pass
-        elif d_min < 0.0:
+        if robot_in and d_min < 0.0:
             collided_with = self.human_agents[k_min]
-        elif w.has_obstacles and w.obstacle_contact_during_step(0):
+        elif robot_in and w.has_obstacles and w.obstacle_contact_during_step(0):
             collided_with = "obstacle"
-        if not robot_in:
-            event, terminal = ("timeout" if self.step_count >= s.max_steps else "running"), 0.0
-        elif collided_with is not None:
+        timed_out = self.step_count >= s.max_steps
+        if collided_with is not None:
             event, terminal = "collision", rw.collision
-        elif d_goal_after < self.robot_radius:
+        elif robot_in and d_goal_after < self.robot_radius:
             event, terminal = "success", rw.success
-        elif self.step_count >= s.max_steps:
-            event, terminal = "timeout", 0.0
-        else:
-            event, terminal = "running", 0.0
+        else:      # after the robot has left, only the time limit ends the episode
+            event, terminal = ("timeout" if timed_out else "running"), 0.0
         progress = d_goal_before - d_goal_after
-        discomfort = float(np.minimum(d_h - rw.discomfort_dist_m, 0.0).sum()) if n else 0.0
-        rewards = {ROBOT: terminal + rw.progress * progress + rw.discomfort * discomfort}
+        rewards = {}
+        if robot_in:
+            discomfort = float(np.minimum(d_h - rw.discomfort_dist_m, 0.0).sum()) if n else 0.0
+            rewards[ROBOT] = terminal + rw.progress * progress + rw.discomfort * discomfort
 
         # Humans: progress, goal reached, overlaps; then non-stop goal renewal.
         h_rewards = np.empty(n)
@@ -475,8 +472,9 @@ class CrowdNavParallelEnv(ParallelEnv):
                             "collided_with": collided_with, "speed_limited": speed_limited}
             self._last_event = event
         else:
-            del obs[ROBOT], rewards[ROBOT]
-            self._last_event = event if event == "timeout" else self._last_event
+            del obs[ROBOT]
+            if event == "timeout":
+                self._last_event = event
         if self.render_mode:
             self._trail.append(w.position.copy())
             del self._trail[:-8]
