@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from crowdnav_mz.cli import option
+from crowdnav_mz.human_env import ROBOT_NEAR_MISS
 from crowdnav_mz.runs import Run, check_resume_options
 
 PROG = "python -m crowdnav_mz.train_humans"
@@ -62,6 +63,16 @@ class Options:
     collision_reward: float | None = option(
         -1.0, "the humans' reward on each step they overlap someone while training (default -1.0;"
               " the scenario's weight, the robot's, is -0.25; a --set reward__collision=... wins)")
+    robots: str = option("", "robot mix: comma-separated robots, one drawn per episode to drive"
+                             " the robot, visible to the humans (orca, still, linear, a shipped"
+                             " robot such as hyp2nav-e2-complex, a .pt checkpoint or"
+                             " package.module:Class); default: no robot (a robot-blind crowd)")
+    robot_near_miss: float = option(
+        ROBOT_NEAR_MISS, f"weight per metre of a human's robot near miss (closest approach to the"
+                         f" robot below --near-miss-m; default {ROBOT_NEAR_MISS})")
+    human_near_miss: float = option(0.0, "weight per metre of a near miss between humans (default 0)")
+    near_miss_m: float | None = option(None, "near-miss distance in metres (default: the"
+                                             " scenario's discomfort distance, 0.2)")
     seed: int = option(0, "seed of the whole run")
     validate_every: int = option(25, "updates between validations")
     val_episodes: int = option(30, "validation episodes")
@@ -79,6 +90,9 @@ class Options:
 NOT_RUN_OPTIONS = ("resume", "updates", "progress", "out", "num_cpus")
 """Options that do not change what a run computes: left out of its saved configuration, so a
 resume may change them."""
+LATER_OPTIONS = {"robots": "", "robot_near_miss": ROBOT_NEAR_MISS, "human_near_miss": 0.0,
+                 "near_miss_m": None}
+"""Options added after the first runs were saved, with the value those runs had."""
 
 
 def default_out(o: Options) -> str:
@@ -103,6 +117,16 @@ def _check(o: Options) -> None:
         raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1]; got {o.gamma}, {o.gae_lambda}")
     if o.lr <= 0:
         raise ValueError(f"lr must be > 0, got {o.lr}")
+    for name in ("robot_near_miss", "human_near_miss"):
+        v = getattr(o, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    m = o.near_miss_m
+    if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
+                          or not math.isfinite(m) or m < 0):
+        raise ValueError(f"near_miss_m must be a finite number >= 0 (or None), got {m!r}")
+    if not isinstance(o.robots, str):
+        raise ValueError(f"robots must be a comma-separated string of robot names, got {o.robots!r}")
     c = o.collision_reward
     if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float))
                           or not math.isfinite(c) or c > 0):
@@ -122,6 +146,16 @@ def scenario_names(o: Options) -> list[str]:
     if not all(names) or len(set(names)) != len(names):
         raise ValueError(f"--scenario {o.scenario!r}: give distinct, non-empty names separated by commas")
     return names
+
+
+def env_options(o: Options) -> dict[str, Any]:
+    """The :class:`crowdnav_mz.human_env.HumanCrowdEnv` arguments of ``o`` besides the scenario:
+    its robot mix (built here, ``None`` without ``--robots``) and near-miss weights."""
+    from crowdnav_mz.evaluation import robot_mix
+
+    return {"robots": robot_mix(o.robots) if o.robots else None,
+            "robot_near_miss": o.robot_near_miss, "human_near_miss": o.human_near_miss,
+            "near_miss_m": o.near_miss_m}
 
 
 def train(o: Options) -> dict[str, Any]:
@@ -149,18 +183,23 @@ def train(o: Options) -> dict[str, Any]:
         agent_steps = 0
         st = run.load()
         if st is not None:
-            check_resume_options(st["run_config"], run_config, run.out)
+            check_resume_options({**LATER_OPTIONS, **st["run_config"]}, run_config, run.out)
             net.load_state_dict(st["net"])
             optimizer.load_state_dict(st["optimizer"])
             agent_steps = st["agent_steps"]
         run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train crowd on {label}")
         run.write_config({"options": run_config,
                           "parameters": sum(p.numel() for p in net.parameters())})
-        vecs = [make_vec_env(sc, o.num_envs, o.num_cpus, split="train") for sc in scenarios]
+        env_kw = env_options(o)
+        vecs = [make_vec_env(sc, o.num_envs, o.num_cpus, split="train", **env_kw)
+                for sc in scenarios]
         run.close_at_end(*vecs)
         walls = [sc.wall_segments().astype(np.float32) for sc in scenarios]
         config = {"hidden": o.hidden, "seed": o.seed, "num_envs": o.num_envs, "rollout": o.rollout,
                   "overrides": scenario_overrides(o)}
+        if o.robots:
+            config.update(robots=o.robots, robot_near_miss=o.robot_near_miss,
+                          human_near_miss=o.human_near_miss, near_miss_m=o.near_miss_m)
         for update in range(run.start, o.updates):
             # Every random draw of an update comes from a generator of (seed, update): a resumed
             # run redraws exactly what an unbroken one would.
@@ -191,7 +230,7 @@ def train(o: Options) -> dict[str, Any]:
                      "ret": f"{row['return']:.2f}"})
             if run.validation_due(done):
                 crowd = Learned.from_weights(net.actor.state_dict())
-                per = [evaluate_crowd(crowd, sc, episodes=o.val_episodes, split="val")
+                per = [evaluate_crowd(crowd, sc, episodes=o.val_episodes, split="val", **env_kw)
                        for sc in scenarios]
                 metrics = {k: float(np.mean([x[k] for x in per]))
                            for k in ("goal_rate", "collision_rate", "wall_hit_rate",

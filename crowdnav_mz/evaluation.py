@@ -23,7 +23,9 @@ from crowdnav_mz.human_env import PARKED_ROBOT
 from crowdnav_mz.scenario import load_scenario
 from crowdnav_mz.wrappers import RobotEnv
 
-ROBOTS = {"orca": "crowdnav_mz.agents.orca_robot:ORCARobot"}
+ROBOTS = {"orca": "crowdnav_mz.agents.orca_robot:ORCARobot",
+          "still": "crowdnav_mz.agents.simple_robots:StillRobot",
+          "linear": "crowdnav_mz.agents.simple_robots:LinearRobot"}
 
 
 ROBOT_METHODS = ("reset(seed)", "act(obs)")
@@ -47,6 +49,39 @@ def make_robot(name: str, **params: Any):
         raise ValueError(f"robot {name!r}: {cls.__module__}.{cls.__qualname__} is not a robot agent:"
                          f" it has no {' and no '.join(missing)} method")
     return cls(**params)
+
+
+def robot_by_name(name: str):
+    """Any robot the suite can load, by one name: a built-in robot (``orca``, ``still``,
+    ``linear``), a shipped trained robot (``hyp2nav-e2-complex``, …;
+    :mod:`crowdnav_mz.agents.shipped`), a robot checkpoint file (a path ending in ``.pt``) or
+    ``"package.module:Class"``. ``ValueError`` naming the choices for anything else."""
+    from crowdnav_mz.agents import shipped
+    from crowdnav_mz.agents.checkpoint import load_robot
+
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"a robot name must be a non-empty string, got {name!r}")
+    name = name.strip()
+    if name in ROBOTS or ":" in name:
+        return make_robot(name)
+    if name in shipped.available():
+        return load_robot(pretrained=name)
+    if name.endswith(".pt"):
+        return load_robot(checkpoint=name)
+    raise ValueError(f"unknown robot {name!r}: give one of {', '.join(sorted(ROBOTS))}, a shipped"
+                     f" robot ({', '.join(shipped.available()) or 'none'}), a robot checkpoint"
+                     " (.pt) or 'package.module:Class'")
+
+
+def robot_mix(names: str | list[str]) -> list[Any]:
+    """The robots of a comma-separated list of names (:func:`robot_by_name`), in order;
+    ``ValueError`` for an empty list or a name given twice."""
+    items = [x.strip() for x in names.split(",")] if isinstance(names, str) else list(names)
+    if not items or not all(items):
+        raise ValueError(f"a robot mix is a comma-separated list of robot names, got {names!r}")
+    if len(set(items)) != len(items):
+        raise ValueError(f"robot mix {names!r} names a robot twice")
+    return [robot_by_name(x) for x in items]
 
 
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,

@@ -1,11 +1,24 @@
-"""A humans-only ``ParallelEnv`` for training crowd models, and its SuperSuit vectorisation.
+"""The crowd's view of the environment, for its learner: the human agents of
+:class:`crowdnav_mz.env.CrowdNavParallelEnv` as a ``ParallelEnv``, and its SuperSuit vectorisation.
 
-:class:`HumanCrowdEnv` is the crowd of a scenario without a robot: the agents are ``human_0 …
-human_{n-1}``; each walks to its goal and *leaves the episode* when it gets there. It wraps
-:class:`crowdnav_mz.env.CrowdNavParallelEnv` (same world, spawning, observations and rewards), with
-the robot parked far outside the scene, invisible, at rest, so it neither meets nor is seen by any
-human (the shipped scenarios hide the robot from humans, so a crowd trained without it sees what it
-will see in evaluation).
+:class:`HumanCrowdEnv` is a scenario's :class:`~crowdnav_mz.env.CrowdNavParallelEnv` with its
+human agents exposed (``human_0 … human_{n-1}``) and the robot driven from inside, so that a
+crowd learner sees what a crowd in the env sees. Each human walks to its goal and *leaves the
+episode* when it gets there (goals are not renewed: ``crowd.non_stop`` is overridden to false).
+The robot is one of two things:
+
+* **absent** (``robots=None``, the robot-blind crowd): parked far outside the scene
+  (:data:`PARKED_ROBOT`), invisible and at rest, so no human meets or sees it — what the paper's
+  scenarios show a crowd, which hide the robot from the humans;
+* **present** (``robots=[robot, …]``, a robot-aware crowd): every episode one robot agent of the
+  mix (anything with ``reset(seed)`` and ``act(obs)``: the ORCA, still and linear robots, a
+  trained D3QN robot, a plug-in; see :func:`crowdnav_mz.evaluation.robot_by_name`) is drawn
+  uniformly from the episode's seed and drives ``robot_0`` from its own observation, as it would
+  in evaluation. The robot is **visible** to the humans (``robot__visible`` is overridden to
+  true): it fills a neighbour slot of every human's observation flagged ``N_IS_ROBOT = 1``. Its
+  episode ends as in the main env (success or collision), after which it stands where it stopped
+  and the humans walk on (``episode_end="time_limit"``). Robots of different kinematics each get
+  their own copy of the env (same scenario, same seeds, so the same spawns).
 
 Action Space
 ------------
@@ -18,28 +31,44 @@ raises too.
 Observation Space
 -----------------
 ``Box(−inf, inf, (8 + 7n,), float32)``: the human observation of :mod:`crowdnav_mz.env` (its
-columns named in :mod:`crowdnav_mz.spaces`).
+columns named in :mod:`crowdnav_mz.spaces`); with the robot present, ``n`` slots hold the other
+``n − 1`` humans and the robot.
 Humans that have left stand at their goal (velocity 0) and still fill other humans' neighbour
 slots.
 
 Rewards
 -------
-The humans' reward of the ParallelEnv: ``progress · (d_goal(t) − d_goal(t+1))``, ``+ success`` on
-the step it reaches its goal, ``+ collision`` on every step it overlaps another human at the step's
-end; here also ``+ collision`` on every step it ends overlapping an obstacle (its surface
-distance :meth:`crowdnav_mz.world.World.obstacle_gaps` below 0, the world's end-of-step wall
-contact; weights from the scenario's ``[reward]`` table).
+Human ``i`` each step, with the weights of the scenario's ``[reward]`` table (``progress``,
+``success``, ``collision``) and of the arguments below::
+
+    progress · (d_goal(t) − d_goal(t+1))  + success    on the step it reaches its goal
+    + collision   if it overlaps another human at the step's end, or the robot during the step
+    + collision   if it ends the step overlapping an obstacle
+    + robot_near_miss · min(0, d_robot − near_miss_m)
+    + human_near_miss · min(0, g_human − near_miss_m)
+
+The first three terms are the ParallelEnv's human reward (its collision term counts an overlap
+with the robot); ``d_robot`` is the closest surface distance to the robot during the step
+(linear relative motion, :attr:`crowdnav_mz.world.World.robot_approach`), ``g_human`` the
+end-of-step surface distance to the nearest other human
+(:attr:`~crowdnav_mz.world.World.human_gap`), and the obstacle term uses the world's end-of-step
+wall gaps (:meth:`~crowdnav_mz.world.World.obstacle_gaps`). ``robot_near_miss`` (default
+:data:`ROBOT_NEAR_MISS`, per metre) and ``human_near_miss`` (default 0, per metre) are
+non-negative; ``near_miss_m`` defaults to the scenario's ``discomfort_dist_m``, the distance
+inside which the robot's own reward charges discomfort. The parked robot never comes near, so its
+term is 0 for a robot-blind crowd.
 
 Episode End
 -----------
 A human is *terminated* on the step it comes within its radius of its goal (its reward that step
 includes ``success``) and is removed from ``agents``. The remaining humans are *truncated* at the
-scenario's time limit. The episode is over when ``agents`` is empty. Goals are not renewed (the
-scenario's ``non_stop`` is overridden to false).
+scenario's time limit. The episode is over when ``agents`` is empty. The robot's own success or
+collision ends nothing for the humans.
 
 Infos
 -----
-``goal_reached`` (this step), ``collided`` (overlaps another human at the end of this step),
+``goal_reached`` (this step), ``collided`` (overlaps another human at the end of this step, or
+the robot during it: ``human_collided`` or ``robot_collided``), ``robot_gap_m`` (``d_robot``),
 ``hit_wall`` (overlaps an obstacle at the end of this step), ``time_s``.
 
 Vectorising with SuperSuit
@@ -65,20 +94,31 @@ behaviours are wrong for agents that leave mid-episode, so :func:`make_vec_env` 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from crowdnav_mz.env import ROBOT, CrowdNavParallelEnv, velocity_action
+from crowdnav_mz.env import ROBOT, SPLITS, CrowdNavParallelEnv, velocity_action
 from crowdnav_mz.spaces import STOP_ACTION, CrowdSpec
 
 PARKED_ROBOT = (1.0e4, 1.0e4)
-"""Where the robot waits, at rest, while the humans train (metres, far from every scene)."""
+"""Where the robot waits, at rest, for a robot-blind crowd (metres, far from every scene)."""
+ROBOT_NEAR_MISS = 2.0
+"""Default weight (per metre) of a human's robot near-miss term (see Rewards)."""
 _HUMANS = slice(1, None)
 """The humans' agents in the world (agent 0 is the robot)."""
+_MIX_KEY = 0x524F424F54
+"""Spawn key of the generator that draws each episode's robot from the mix."""
+
+
+def _weight(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
 
 
 class HumanCrowdEnv(ParallelEnv):
@@ -87,11 +127,44 @@ class HumanCrowdEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, scenario: Any = "complex", *, split: str = "train",
-                 render_mode: str | None = None, **overrides: Any) -> None:
-        overrides = {**overrides, "crowd__non_stop": False, "robot__visible": False,
-                     "robot__kinematics": "unicycle"}
-        self.env = CrowdNavParallelEnv(scenario, split=split, render_mode=render_mode, **overrides)
+                 render_mode: str | None = None, robots: Sequence[Any] | None = None,
+                 robot_near_miss: float = ROBOT_NEAR_MISS, human_near_miss: float = 0.0,
+                 near_miss_m: float | None = None, **overrides: Any) -> None:
+        self.robot_near_miss = _weight("robot_near_miss", robot_near_miss)
+        self.human_near_miss = _weight("human_near_miss", human_near_miss)
+        if robots is not None:
+            robots = list(robots)
+            if not robots:
+                raise ValueError("robots: give at least one robot agent (or None for no robot)")
+            for k, r in enumerate(robots):
+                missing = [m for m in ("reset", "act") if not callable(getattr(r, m, None))]
+                if missing:
+                    raise ValueError(f"robots[{k}] ({r!r}) is not a robot agent: it has no"
+                                     f" {' and no '.join(missing)} method")
+        self.robots = robots
+        overrides = {**overrides, "crowd__non_stop": False}
+        if robots is None:
+            overrides.update(robot__visible=False, robot__kinematics="unicycle")
+            self._envs = {None: CrowdNavParallelEnv(scenario, split=split, render_mode=render_mode,
+                                                    **overrides)}
+            self._robot_env = [None]
+        else:
+            overrides["robot__visible"] = True
+            self._envs, self._robot_env = {}, []
+            for robot in robots:
+                kin = getattr(robot, "kinematics", None) or overrides.get("robot__kinematics")
+                if kin not in self._envs:
+                    kw = dict(overrides) if kin is None else {**overrides, "robot__kinematics": kin}
+                    self._envs[kin] = CrowdNavParallelEnv(scenario, split=split,
+                                                          render_mode=render_mode,
+                                                          episode_end="time_limit", **kw)
+                self._robot_env.append(kin)
+                if hasattr(robot, "bind"):
+                    robot.bind(self._envs[kin])
+        self.env = next(iter(self._envs.values()))
         self.scenario = self.env.scenario
+        self.near_miss_m = _weight("near_miss_m", self.scenario.reward.discomfort_dist_m
+                                   if near_miss_m is None else near_miss_m)
         self.render_mode = render_mode
         self.n_humans = n = self.env.n_humans
         if n == 0:
@@ -103,6 +176,13 @@ class HumanCrowdEnv(ParallelEnv):
         self._action_space = spaces.Box(-self.v_max, self.v_max, (2,), np.float32)
         self._observation_space = self.env.observation_space(self.possible_agents[0])
         self._active = np.zeros(n, dtype=bool)
+        self._mix_rng = np.random.default_rng(
+            np.random.SeedSequence(spawn_key=(SPLITS[split], _MIX_KEY)))
+        self._split = SPLITS[split]
+        self.robot: Any = None
+        self.robot_index = -1
+        self._robot_obs: np.ndarray | None = None
+        self._robot_event: str | None = None
         self.step_count = 0
 
     def observation_space(self, agent: str) -> spaces.Box:
@@ -114,8 +194,20 @@ class HumanCrowdEnv(ParallelEnv):
         return self._action_space
 
     def crowd_spec(self) -> CrowdSpec:
-        """The facts a crowd model needs (``policy.bind``): the inner env's, robot invisible."""
+        """The facts a crowd model needs (``policy.bind``): the inner env's (the robot visible
+        when it is present, invisible when parked)."""
         return self.env.crowd_spec()
+
+    @property
+    def robot_present(self) -> bool:
+        """Whether a robot drives ``robot_0`` in the scene (a robot mix was given)."""
+        return self.robots is not None
+
+    @property
+    def robot_event(self) -> str | None:
+        """The robot's episode so far (``"running"``, ``"success"``, ``"collision"``,
+        ``"timeout"``); ``None`` without a robot."""
+        return self._robot_event
 
     @property
     def human_v_pref(self) -> np.ndarray:
@@ -137,9 +229,25 @@ class HumanCrowdEnv(ParallelEnv):
             raise KeyError(f"unknown agent {agent!r}; agents are human_0 … human_{self.n_humans - 1}")
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode (``seed`` as :meth:`CrowdNavParallelEnv.reset`); the robot is parked."""
-        obs, _ = self.env.reset(seed=seed, options=options)
-        obs = self.env.set_state(robot_position=PARKED_ROBOT, robot_velocity=(0.0, 0.0))
+        """Start an episode (``seed`` as :meth:`CrowdNavParallelEnv.reset`): the robot parked, or
+        one robot of the mix drawn from the seed (without a seed: the next draw of the stream
+        the last seed started) and reset with a seed of that stream."""
+        if self.robots is None:
+            obs, _ = self.env.reset(seed=seed, options=options)
+            obs = self.env.set_state(robot_position=PARKED_ROBOT, robot_velocity=(0.0, 0.0))
+        else:
+            if seed is not None:
+                if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                    raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+                self._mix_rng = np.random.default_rng(
+                    np.random.SeedSequence(int(seed), spawn_key=(self._split, _MIX_KEY)))
+            self.robot_index = int(self._mix_rng.integers(len(self.robots)))
+            self.robot = self.robots[self.robot_index]
+            self.env = self._envs[self._robot_env[self.robot_index]]
+            obs, _ = self.env.reset(seed=seed, options=options)
+            self.robot.reset(int(self._mix_rng.integers(2**31)))
+            self._robot_obs = obs[ROBOT]
+            self._robot_event = "running"
         self.agents = list(self.possible_agents)
         self._active[:] = True
         self.step_count = 0
@@ -157,30 +265,46 @@ class HumanCrowdEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise KeyError(f"missing action(s) for: {', '.join(missing)}")
-        v_pref = self.env.human_v_pref
-        inner = {ROBOT: STOP_ACTION}
+        env = self.env
+        v_pref = env.human_v_pref
+        inner: dict[str, Any] = {}
+        if self.robots is None:
+            inner[ROBOT] = STOP_ACTION
+        elif env.agents[0] == ROBOT:
+            inner[ROBOT] = self.robot.act(self._robot_obs)
         for a, i in self._index.items():
             if self._active[i]:
                 inner[a] = _limited_velocity(actions[a], a, self.v_max, float(v_pref[i]))
             else:
                 inner[a] = np.zeros(2)
-        obs, rewards, _, truncs, infos = self.env.step(inner)
+        obs, rewards, _, truncs, infos = env.step(inner)
+        if ROBOT in obs:
+            self._robot_obs = obs[ROBOT]
+            self._robot_event = infos[ROBOT]["event"]
         self.step_count += 1
-        wall_gap = self.env.world.obstacle_gaps(_HUMANS)
-        w_collision = self.scenario.reward.collision
-        time_up = truncs[self.possible_agents[0]]  # the inner episode ends only at the time limit
-        t = self.step_count * self.env.dt
+        world = env.world
+        wall_gap = world.obstacle_gaps(_HUMANS)
+        d_robot, h_gap = world.robot_approach, world.human_gap
+        extra = np.where(wall_gap < 0.0, self.scenario.reward.collision, 0.0)
+        if self.robot_near_miss:
+            extra += self.robot_near_miss * np.minimum(d_robot - self.near_miss_m, 0.0)
+        if self.human_near_miss:
+            extra += self.human_near_miss * np.minimum(h_gap - self.near_miss_m, 0.0)
+        time_up = truncs[self.possible_agents[0]]  # the humans' episode ends only at the time limit
+        t = self.step_count * env.dt
         out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
         for a in self.agents:
             i = self._index[a]
             arrived = bool(infos[a]["goal_reached"])
-            hit_wall = bool(wall_gap[i] < 0.0)
             out_obs[a] = obs[a]
-            out_rew[a] = rewards[a] + (w_collision if hit_wall else 0.0)
+            out_rew[a] = rewards[a] + float(extra[i])
             out_term[a] = arrived
             out_trunc[a] = time_up and not arrived
             out_info[a] = {"goal_reached": arrived, "collided": bool(infos[a]["collided"]),
-                           "hit_wall": hit_wall, "time_s": t}
+                           "human_collided": bool(h_gap[i] < 0.0),
+                           "robot_collided": bool(d_robot[i] < 0.0),
+                           "robot_gap_m": float(d_robot[i]), "hit_wall": bool(wall_gap[i] < 0.0),
+                           "time_s": t}
             if arrived or time_up:
                 self._active[i] = False
         self.agents = [a for a in self.agents if self._active[self._index[a]]]
@@ -192,7 +316,8 @@ class HumanCrowdEnv(ParallelEnv):
         return self.env.render()
 
     def close(self):
-        self.env.close()
+        for env in self._envs.values():
+            env.close()
 
 
 def _limited_velocity(action: Any, agent: str, v_max: float, v_pref: float) -> np.ndarray:
@@ -248,19 +373,20 @@ class KeepLeftAgents(BaseParallelWrapper):
 
 
 def make_vec_env(scenario: Any = "complex", num_envs: int = 8, num_cpus: int = 0,
-                 split: str = "train", **overrides: Any):
+                 split: str = "train", **kwargs: Any):
     """``num_envs`` copies of :class:`HumanCrowdEnv` as one gymnasium vector env whose rows are
     humans (``num_envs · n_humans`` of them; copy ``j`` holds rows ``j·n … j·n + n − 1``), built
     with SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and ``concat_vec_envs_v1`` over
-    :class:`KeepLeftAgents`. ``num_cpus > 1`` runs the copies in that many processes. Seed it with
-    :func:`reset_vec_env`; a finished copy starts its next episode on its own, continuing its
-    seed's stream."""
+    :class:`KeepLeftAgents`. ``kwargs`` go to :class:`HumanCrowdEnv` (``robots``, the near-miss
+    weights, scenario overrides); each copy holds its own copy of the robots. ``num_cpus > 1``
+    runs the copies in that many processes. Seed it with :func:`reset_vec_env`; a finished copy
+    starts its next episode on its own, continuing its seed's stream."""
     import supersuit as ss
 
     for name, value, low in (("num_envs", num_envs, 1), ("num_cpus", num_cpus, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    env = KeepLeftAgents(HumanCrowdEnv(scenario, split=split, **overrides))
+    env = KeepLeftAgents(HumanCrowdEnv(scenario, split=split, **kwargs))
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     out = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="gymnasium")
     out.rows_per_copy = len(env.possible_agents)
@@ -294,17 +420,21 @@ def reset_vec_env(vec, seed: int):
 
 
 def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, first_seed: int = 0,
-                   split: str = "test", **overrides: Any) -> dict[str, Any]:
+                   split: str = "test", robots: Sequence[Any] | None = None,
+                   **overrides: Any) -> dict[str, Any]:
     """Run a crowd model on ``episodes`` episodes of :class:`HumanCrowdEnv` (seeds
-    ``first_seed …``) and measure it per human:
+    ``first_seed …``; ``robots``: the robot mix, ``None`` for no robot) and measure it per human:
 
     * ``goal_rate`` — humans that reached their goal before the time limit;
-    * ``collision_rate`` — humans that overlapped another human at the end of at least one step
-      (before leaving);
+    * ``collision_rate`` — humans that overlapped another human at the end of a step, or the
+      robot during one, at least once (before leaving);
+    * ``human_collision_rate`` — humans that overlapped another human at the end of a step;
+    * ``robot_collision_rate`` — humans that overlapped the robot during a step;
     * ``wall_hit_rate`` — humans that ended at least one step overlapping an obstacle;
     * ``success_rate`` — reached the goal without any such overlap or wall contact;
     * ``time_to_goal_s`` — mean time to the goal of those that reached it;
-    * ``overlap_steps_per_human`` — mean number of overlapping steps.
+    * ``overlap_steps_per_human`` — mean number of steps overlapping someone (human or robot);
+    * ``robot_near_miss_rate`` — humans that came within ``near_miss_m`` of the robot.
 
     ``crowd`` is anything :func:`crowdnav_mz.policies.make` accepts; it is bound to the env and
     reset with each episode's seed, and acts for the humans still in the episode.
@@ -313,17 +443,21 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    env = HumanCrowdEnv(scenario, split=split, **overrides)
+    env = HumanCrowdEnv(scenario, split=split, robots=robots, **overrides)
     policy = policies.make(crowd)
     if hasattr(policy, "bind"):
         policy.bind(env.crowd_spec())
     n = env.n_humans
-    reached = collided = walled = succeeded = overlaps = humans = 0
+    reached = collided = h_collided = r_collided = near = walled = succeeded = overlaps = 0
+    humans = 0
     times: list[float] = []
     for k in range(episodes):
         env.reset(seed=first_seed + k)
         policy.reset(first_seed + k)
         hit = np.zeros(n, dtype=bool)
+        hit_h = np.zeros(n, dtype=bool)
+        hit_r = np.zeros(n, dtype=bool)
+        close = np.zeros(n, dtype=bool)
         wall = np.zeros(n, dtype=bool)
         while env.agents:
             idx = [env.index_of(a) for a in env.agents]
@@ -334,18 +468,28 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
                 if info["collided"]:
                     hit[i] = True
                     overlaps += 1
+                hit_h[i] |= info["human_collided"]
+                hit_r[i] |= info["robot_collided"]
+                close[i] |= info["robot_gap_m"] < env.near_miss_m
                 wall[i] |= info["hit_wall"]
                 if term[a]:
                     reached += 1
                     succeeded += not (hit[i] or wall[i])
                     times.append(info["time_s"])
         collided += int(hit.sum())
+        h_collided += int(hit_h.sum())
+        r_collided += int(hit_r.sum())
+        near += int(close.sum())
         walled += int(wall.sum())
         humans += n
     env.close()
-    return {"crowd": getattr(policy, "name", type(policy).__name__), "scenario": env.scenario.name,
-            "episodes": episodes, "humans": humans, "goal_rate": reached / humans,
-            "collision_rate": collided / humans, "wall_hit_rate": walled / humans,
-            "success_rate": succeeded / humans,
-            "time_to_goal_s": float(np.mean(times)) if times else math.nan,
-            "overlap_steps_per_human": overlaps / humans, "first_seed": first_seed, "split": split}
+    out = {"crowd": getattr(policy, "name", type(policy).__name__), "scenario": env.scenario.name,
+           "episodes": episodes, "humans": humans, "goal_rate": reached / humans,
+           "collision_rate": collided / humans, "human_collision_rate": h_collided / humans,
+           "robot_collision_rate": r_collided / humans, "robot_near_miss_rate": near / humans,
+           "wall_hit_rate": walled / humans, "success_rate": succeeded / humans,
+           "time_to_goal_s": float(np.mean(times)) if times else math.nan,
+           "overlap_steps_per_human": overlaps / humans, "first_seed": first_seed, "split": split}
+    if robots is not None:
+        out["robots"] = [getattr(r, "name", type(r).__name__) for r in robots]
+    return out

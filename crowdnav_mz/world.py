@@ -79,6 +79,10 @@ class World:
         self.velocity = np.zeros((n, 2))
         self.heading = np.zeros(n)
         self.prev_position = np.zeros((n, 2))
+        self.robot_approach = np.full(max(n - 1, 0), np.inf)
+        """The last :meth:`step`'s closest robot–human surface distances (m), one per human."""
+        self.human_gap = np.full(max(n - 1, 0), np.inf)
+        """The last :meth:`step`'s end-of-step gap (m) from each human to its nearest other human."""
 
         self.space = pymunk.Space()
         self.bodies: list[pymunk.Body] = []
@@ -141,6 +145,8 @@ class World:
                          else np.array(velocity, dtype=np.float64).reshape(self.n_agents, 2))
         if heading is not None:
             self.heading = np.array(heading, dtype=np.float64).reshape(self.n_agents)
+        self.robot_approach = np.full(max(self.n_agents - 1, 0), np.inf)
+        self.human_gap = np.full(max(self.n_agents - 1, 0), np.inf)
         self._synced = False
 
     def step(self, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +162,8 @@ class World:
           other human (inf with one human).
 
         Both come from the same compiled pass as the integration
-        (:func:`crowdnav_mz._kernels.advance`).
+        (:func:`crowdnav_mz._kernels.advance`), and stay readable until the next step as
+        :attr:`robot_approach` and :attr:`human_gap`.
         """
         velocity = np.array(velocity, dtype=np.float64)
         if velocity.shape != self.position.shape:
@@ -170,6 +177,7 @@ class World:
         self.position = position
         self.velocity = velocity
         self._synced = False
+        self.robot_approach, self.human_gap = robot_approach, human_gap
         return robot_approach, human_gap
 
     def state(self) -> dict[str, np.ndarray]:
