@@ -1,10 +1,11 @@
 """Train a crowd model with PPO and parameter sharing: ``python -m crowdnav_mz.train_humans --scenario complex``.
 
-Every human of :class:`crowdnav_mz.human_env.HumanCrowdEnv` (the scenario's crowd without a robot;
-each human leaves the episode at its goal) is driven by one shared
-:class:`~crowdnav_mz.policies.learned.CrowdPolicyNet`. The ParallelEnv is vectorised with SuperSuit
-(:func:`crowdnav_mz.human_env.make_vec_env`: ``pettingzoo_env_to_vec_env_v1`` and
-``concat_vec_envs_v1``; rows are humans), and each update is clipped PPO on one rollout:
+The human agents of the scenario's :class:`crowdnav_mz.env.CrowdNavParallelEnv`, seen through
+:class:`crowdnav_mz.human_env.HumanCrowdEnv` (each human leaves the episode at its goal), are
+driven by one shared :class:`~crowdnav_mz.policies.learned.CrowdPolicyNet`. The ParallelEnv is
+vectorised with SuperSuit (:func:`crowdnav_mz.human_env.make_vec_env`:
+``pettingzoo_env_to_vec_env_v1`` and ``concat_vec_envs_v1``; rows are humans), and each update is
+clipped PPO on one rollout:
 
 * every update starts ``--num-envs`` fresh episodes (copy ``j`` seeded by the run's seed, the
   update number and ``j``) and runs ``--rollout`` steps; copies that finish start their next
@@ -18,6 +19,18 @@ each human leaves the episode at its goal) is driven by one shared
   ``--collision-reward`` (default −1.0 per overlapping step instead of the scenario's −0.25, the
   robot's weight: with −0.25, 37 % of validation humans still overlapped someone after 50
   updates, with −1.0 none did — one run each, seed 0).
+
+The robot: without ``--robots`` it is parked far outside the scene, unseen (a *robot-blind*
+crowd, like the shipped ``learned``). ``--robots orca,still,linear`` (any robots the suite can
+load: ``orca``, ``still``, ``linear``, a shipped robot such as ``hyp2nav-e2-complex``, a robot
+checkpoint ``.pt``, ``package.module:Class``) trains a *robot-aware* crowd: every episode one
+robot of the mix, drawn from the episode's seed, drives ``robot_0`` from its own observation,
+visible to every human (a neighbour slot flagged ``is_robot``); the humans walk on after the
+robot's episode ends. Overlapping the robot costs the collision weight like overlapping a human,
+and a near miss costs ``--robot-near-miss`` (default 2.0) per metre that the closest approach
+to the robot during a step falls short of ``--near-miss-m`` (default: the scenario's discomfort
+distance, 0.2 m); ``--human-near-miss`` (default 0) charges near misses between humans the same
+way (:mod:`crowdnav_mz.human_env`, Rewards). Validation then runs with the same mix.
 
 ``--scenario a,b,c`` trains one policy on several scenarios: each update collects one rollout
 in each (``--num-envs`` copies of each) and takes its PPO steps on all of them together
