@@ -162,7 +162,7 @@ def train(o: Options) -> dict[str, Any]:
     """Run (or resume) a crowd-training run; returns the final summary."""
     import torch
 
-    from crowdnav_mz.agents.ppo import checkpoint_dict, collect, ppo_update
+    from crowdnav_mz.agents.ppo import checkpoint_dict
     from crowdnav_mz.datafiles import CROWD_RESUME_FORMAT
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
@@ -201,21 +201,9 @@ def train(o: Options) -> dict[str, Any]:
             config.update(robots=o.robots, robot_near_miss=o.robot_near_miss,
                           human_near_miss=o.human_near_miss, near_miss_m=o.near_miss_m)
         for update in range(run.start, o.updates):
-            # Every random draw of an update comes from a generator of (seed, update): a resumed
-            # run redraws exactly what an unbroken one would.
-            gen = np.random.default_rng(np.random.SeedSequence([o.seed, update, 0x50]))
-            torch.manual_seed(int(gen.integers(2**62)))
-            t_roll = time.perf_counter()
-            batches = [collect(v, net, o, update, gen, w, i)
-                       for i, (v, w) in enumerate(zip(vecs, walls))]
-            t_learn = time.perf_counter()
-            losses = ppo_update(net, optimizer, batches, o, gen)
-            bad = [k for k, v in losses.items() if not math.isfinite(v)]
-            if bad:
-                raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"
-                                         f" last checkpoint in {str(run.out)!r} is from before it")
+            losses, stats, t_roll, t_learn = crowd_update(net, optimizer, vecs, walls, o, update,
+                                                          run.out)
             done = update + 1
-            stats = _pool_stats([b["stats"] for b in batches])
             agent_steps += stats["agent_steps"]
             row = {"update": done, "agent_steps": agent_steps, "episodes": stats["humans_done"],
                    "goal_rate": stats["goal_rate"], "collision_rate": stats["collision_rate"],
@@ -246,6 +234,31 @@ def train(o: Options) -> dict[str, Any]:
                                       "optimizer": optimizer.state_dict()})
     return {"updates": o.updates, "agent_steps": agent_steps, "best_validation_score": run.best,
             "validation": run.last_validation, "wall_s": run.elapsed(), "out": str(run.out)}
+
+
+def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o: Any,
+                 update: int, out: Any) -> tuple[dict[str, float], dict[str, Any], float, float]:
+    """PPO update ``update`` of the crowd: one rollout in each of ``vecs`` (vector envs of
+    :func:`crowdnav_mz.human_env.make_vec_env`, with their scenarios' ``walls``), then the PPO
+    epochs, every random draw from a generator of ``(o.seed, update)``, so a resumed run redraws
+    exactly what an unbroken one would. Returns the losses, the pooled rollout statistics and
+    the times the rollout and the learning began (``time.perf_counter``);
+    ``FloatingPointError`` naming the run directory ``out`` on a non-finite loss."""
+    import torch
+
+    from crowdnav_mz.agents.ppo import collect, ppo_update
+
+    gen = np.random.default_rng(np.random.SeedSequence([o.seed, update, 0x50]))
+    torch.manual_seed(int(gen.integers(2**62)))
+    t_roll = time.perf_counter()
+    batches = [collect(v, net, o, update, gen, w, i) for i, (v, w) in enumerate(zip(vecs, walls))]
+    t_learn = time.perf_counter()
+    losses = ppo_update(net, optimizer, batches, o, gen)
+    bad = [k for k, v in losses.items() if not math.isfinite(v)]
+    if bad:
+        raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"
+                                 f" last checkpoint in {str(out)!r} is from before it")
+    return losses, _pool_stats([b["stats"] for b in batches]), t_roll, t_learn
 
 
 def _pool_stats(stats: list[dict[str, Any]]) -> dict[str, Any]:

@@ -186,6 +186,52 @@ def _upgrade(saved: dict[str, Any], o: Options, train_keys: set[str]) -> None:
         saved["options"]["threads"] = o.threads
 
 
+def play_and_learn(env: Any, robot: Any, learner: Any, buffer: Any, rng: np.random.Generator, *,
+                   seed: int, eps: float, gamma: float, terminal_timeouts: bool,
+                   episodes_played: int, out: Any) -> dict[str, Any]:
+    """One training episode of the D3QN robot: play episode ``seed`` of ``env`` (a
+    :class:`crowdnav_mz.wrappers.RobotEnv`) with ``robot`` (ε-greedy with ``eps``, the random
+    actions drawn from ``rng``) into ``buffer``, then, once it holds a batch, take the learner's
+    gradient steps for the ``episodes_played``-th episode (batches sampled from ``rng``).
+
+    Returns the episode's last ``info``, its discounted ``return`` (``gamma`` per step), its
+    ``steps``, the mean ``losses`` (NaN before learning starts) and ``learn_start`` (when the
+    gradient steps began, ``time.perf_counter``). ``FloatingPointError`` naming the run
+    directory ``out`` on a non-finite loss."""
+    tc = learner.train_config
+    obs, _ = env.reset(seed=seed)
+    ret, steps, disc = 0.0, 0, 1.0
+    while True:
+        if eps > 0 and rng.random() < eps:
+            action = int(rng.integers(N_ACTIONS))
+        else:
+            action = robot.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        buffer.add(obs, action, reward, terminated or (terminal_timeouts and truncated), next_obs)
+        ret += disc * reward
+        disc *= gamma
+        steps += 1
+        obs = next_obs
+        if terminated or truncated:
+            break
+    t_learn = time.perf_counter()
+    losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
+              "curiosity": math.nan, "intrinsic_reward": math.nan}
+    learner.intrinsic_weight = tc.intrinsic_weight(episodes_played)
+    if buffer.size >= tc.batch_size:
+        acc = {k: 0.0 for k in losses}
+        for _ in range(tc.batches_per_episode):
+            for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
+                acc[k] += v
+        losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
+        bad = [k for k, v in losses.items() if not math.isfinite(v)]
+        if bad:
+            raise FloatingPointError(
+                f"episode {episodes_played}: non-finite {', '.join(bad)} during training; the"
+                f" last checkpoint in {str(out)!r} is from before it")
+    return {"info": info, "return": ret, "steps": steps, "losses": losses, "learn_start": t_learn}
+
+
 def train(o: Options) -> dict[str, Any]:
     """Run (or resume) a training run; returns the final summary."""
     import torch
@@ -254,37 +300,12 @@ def train(o: Options) -> dict[str, Any]:
             seed = _episode_seed(o.seed, episode)
             eps = tc.epsilon(episode, mc.curiosity)
             t_act = time.perf_counter()
-            obs, _ = env.reset(seed=seed)
-            ret, steps, disc = 0.0, 0, 1.0
-            while True:
-                if eps > 0 and rng.random() < eps:
-                    action = int(rng.integers(N_ACTIONS))
-                else:
-                    action = robot.act(obs)
-                next_obs, reward, terminated, truncated, info = env.step(action)
-                buffer.add(obs, action, reward, terminated or (terminal_timeouts and truncated), next_obs)
-                ret += disc * reward
-                disc *= gamma
-                steps += 1
-                obs = next_obs
-                if terminated or truncated:
-                    break
-            t_learn = time.perf_counter()
+            ep = play_and_learn(env, robot, learner, buffer, rng, seed=seed, eps=eps, gamma=gamma,
+                                terminal_timeouts=terminal_timeouts, episodes_played=episode + 1,
+                                out=run.out)
+            info, ret, steps, losses, t_learn = (ep["info"], ep["return"], ep["steps"],
+                                                 ep["losses"], ep["learn_start"])
             recent.append(info["event"] == "success")
-            losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
-                      "curiosity": math.nan, "intrinsic_reward": math.nan}
-            learner.intrinsic_weight = tc.intrinsic_weight(episode + 1)
-            if buffer.size >= tc.batch_size:
-                acc = {k: 0.0 for k in losses}
-                for _ in range(tc.batches_per_episode):
-                    for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
-                        acc[k] += v
-                losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
-                bad = [k for k, v in losses.items() if not math.isfinite(v)]
-                if bad:
-                    raise FloatingPointError(
-                        f"episode {episode + 1}: non-finite {', '.join(bad)} during training; the"
-                        f" last checkpoint in {str(run.out)!r} is from before it")
             t_end = time.perf_counter()
             done = episode + 1
             if done % tc.target_update_episodes == 0:
