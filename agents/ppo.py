@@ -159,11 +159,14 @@ def flatten_batches(batches: list[dict[str, Any]], o: Any) -> dict[str, np.ndarr
     return {k: np.ascontiguousarray(np.concatenate(v, axis=0)) for k, v in parts.items()}
 
 
-def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen) -> dict[str, float]:
+def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen,
+               train_actor: bool = True) -> dict[str, float]:
     """``o.epochs`` passes of clipped PPO over the active rows of ``batches`` in
     ``o.minibatches`` minibatches (order drawn from ``gen``), advantages normalised, gradient
     norm clipped; returns the mean losses, entropy, approximate KL and clip fraction (NaN when
-    no row was active)."""
+    no row was active). ``train_actor=False`` fits the critic alone (the loss is the value
+    term; the actor and its standard deviation get no gradient): a critic's warm-up under a
+    trained actor."""
     import torch
 
     data = flatten_batches(batches, o)
@@ -193,7 +196,8 @@ def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen) -> di
             pl = -torch.min(ratio * adv_j, ratio.clamp(1 - o.clip, 1 + o.clip) * adv_j).mean()
             vl = 0.5 * ((value - flat["ret"][j]) ** 2).mean()
             entropy = 2 * (0.5 + 0.5 * math.log(2 * math.pi) + log_std)
-            loss = pl + o.value_coef * vl - o.entropy_coef * entropy
+            loss = (pl + o.value_coef * vl - o.entropy_coef * entropy if train_actor
+                    else o.value_coef * vl)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), o.max_grad_norm)
@@ -210,11 +214,14 @@ def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen) -> di
 
 
 def checkpoint_dict(net, scenario: str, update: int, agent_steps: int, metrics: dict[str, Any],
-                    config: dict[str, Any]) -> dict[str, Any]:
-    """The learned-crowd checkpoint of ``net`` (its actor and log standard deviation) after
-    ``update`` updates and ``agent_steps`` steps on ``scenario``, with the run's ``config`` and
-    ``metrics``."""
-    return {"format": CROWD_FORMAT, "version": CROWD_VERSION, "scenario": scenario, "update": update,
-            "agent_steps": agent_steps, "metrics": metrics, "config": config,
-            "actor": {k: v.detach().clone() for k, v in net.actor.state_dict().items()},
-            "log_std": float(net.log_std.detach())}
+                    config: dict[str, Any], critic: bool = False) -> dict[str, Any]:
+    """The learned-crowd checkpoint of ``net`` (its actor and log standard deviation; with
+    ``critic`` its critic too, for a learner that goes on from it) after ``update`` updates and
+    ``agent_steps`` steps on ``scenario``, with the run's ``config`` and ``metrics``."""
+    out = {"format": CROWD_FORMAT, "version": CROWD_VERSION, "scenario": scenario, "update": update,
+           "agent_steps": agent_steps, "metrics": metrics, "config": config,
+           "actor": {k: v.detach().clone() for k, v in net.actor.state_dict().items()},
+           "log_std": float(net.log_std.detach())}
+    if critic:
+        out["critic"] = {k: v.detach().clone() for k, v in net.critic.state_dict().items()}
+    return out

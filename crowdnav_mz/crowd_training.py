@@ -237,13 +237,15 @@ def train(o: Options) -> dict[str, Any]:
 
 
 def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o: Any,
-                 update: int, out: Any) -> tuple[dict[str, float], dict[str, Any], float, float]:
+                 update: int, out: Any, train_actor: bool = True
+                 ) -> tuple[dict[str, float], dict[str, Any], float, float]:
     """PPO update ``update`` of the crowd: one rollout in each of ``vecs`` (vector envs of
     :func:`crowdnav_mz.human_env.make_vec_env`, with their scenarios' ``walls``), then the PPO
     epochs, every random draw from a generator of ``(o.seed, update)``, so a resumed run redraws
     exactly what an unbroken one would. Returns the losses, the pooled rollout statistics and
     the times the rollout and the learning began (``time.perf_counter``);
-    ``FloatingPointError`` naming the run directory ``out`` on a non-finite loss."""
+    ``FloatingPointError`` naming the run directory ``out`` on a non-finite loss.
+    ``train_actor=False`` fits the critic alone (:func:`crowdnav_mz.agents.ppo.ppo_update`)."""
     import torch
 
     from crowdnav_mz.agents.ppo import collect, ppo_update
@@ -253,7 +255,7 @@ def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o:
     t_roll = time.perf_counter()
     batches = [collect(v, net, o, update, gen, w, i) for i, (v, w) in enumerate(zip(vecs, walls))]
     t_learn = time.perf_counter()
-    losses = ppo_update(net, optimizer, batches, o, gen)
+    losses = ppo_update(net, optimizer, batches, o, gen, train_actor)
     bad = [k for k, v in losses.items() if not math.isfinite(v)]
     if bad:
         raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"

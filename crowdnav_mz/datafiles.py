@@ -33,6 +33,8 @@ RESUME_FORMAT = "crowdnav-mz/resume"
 """The training state (``resume.pt``) of ``python -m crowdnav_mz.train``."""
 CROWD_RESUME_FORMAT = "crowdnav-mz/crowd-resume"
 """The training state (``resume.pt``) of ``python -m crowdnav_mz.train_humans``."""
+COTRAIN_RESUME_FORMAT = "crowdnav-mz/cotrain-resume"
+"""The training state (``resume.pt``) of ``python -m crowdnav_mz.cotrain``."""
 RESUME_VERSION = 1
 
 
@@ -59,6 +61,9 @@ KINDS: dict[str, Kind] = {
     CROWD_RESUME_FORMAT: Kind("crowd training run's resume.pt", RESUME_VERSION,
                               "resume.pt is read by train_humans --resume; its crowd is the run's"
                               " best.pt or last.pt"),
+    COTRAIN_RESUME_FORMAT: Kind("co-training run's resume.pt", RESUME_VERSION,
+                                "resume.pt is read by cotrain --resume; its robot is the run's"
+                                " robot.pt, its crowd crowd.pt"),
 }
 
 # Resume files from before they named their format: recognised by their keys.
