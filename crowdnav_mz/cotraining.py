@@ -153,12 +153,12 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.agents.checkpoint import checkpoint_dict as robot_checkpoint
     from crowdnav_mz.agents.d3qn import D3QNRobot, ReplayBuffer
     from crowdnav_mz.agents.ppo import checkpoint_dict as crowd_checkpoint
-    from crowdnav_mz.crowd_training import crowd_update
+    from crowdnav_mz.crowd_training import crowd_net_from, crowd_update
     from crowdnav_mz.datafiles import COTRAIN_RESUME_FORMAT
     from crowdnav_mz.evaluation import progress_bar, robot_mix, run_episodes
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.metrics import step_discount, summarize
-    from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned, load_checkpoint
+    from crowdnav_mz.policies.learned import Learned
     from crowdnav_mz.robot_training import play_and_learn
     from crowdnav_mz.scenario import load_scenario, scenario_to_dict
     from crowdnav_mz.wrappers import RobotEnv
@@ -182,15 +182,9 @@ def train(o: Options) -> dict[str, Any]:
             learner.train_config = replace(learner.train_config,
                                            batches_per_episode=o.robot_batches)
         tc = learner.train_config
-        crowd_data = load_checkpoint(o.crowd_init)
-        hidden = int(crowd_data.get("config", {}).get("hidden", 64))
-        net = CrowdPolicyNet(hidden=hidden)
-        net.actor.load_state_dict(crowd_data["actor"])
-        with torch.no_grad():
-            net.log_std.fill_(float(crowd_data["log_std"]))
-        fresh_critic = "critic" not in crowd_data
-        if not fresh_critic:
-            net.critic.load_state_dict(crowd_data["critic"])
+        net, has_critic, crowd_data = crowd_net_from(o.crowd_init)
+        hidden = net.hidden
+        fresh_critic = not has_critic
         optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
         buffer = ReplayBuffer(tc.buffer_size, robot_obs_dim(robot_scenario.n_humans))
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xC07]))

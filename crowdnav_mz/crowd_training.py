@@ -73,6 +73,10 @@ class Options:
     human_near_miss: float = option(0.0, "weight per metre of a near miss between humans (default 0)")
     near_miss_m: float | None = option(None, "near-miss distance in metres (default: the"
                                              " scenario's discomfort distance, 0.2)")
+    init: str | None = option(None, "start from this crowd instead of fresh networks: a shipped"
+                                    " learned crowd (default, reactive) or a train_humans"
+                                    " checkpoint (its actor and standard deviation, and its"
+                                    " critic if the file has one)")
     seed: int = option(0, "seed of the whole run")
     validate_every: int = option(25, "updates between validations")
     val_episodes: int = option(30, "validation episodes")
@@ -91,7 +95,7 @@ NOT_RUN_OPTIONS = ("resume", "updates", "progress", "out", "num_cpus")
 """Options that do not change what a run computes: left out of its saved configuration, so a
 resume may change them."""
 LATER_OPTIONS = {"robots": "", "robot_near_miss": ROBOT_NEAR_MISS, "human_near_miss": 0.0,
-                 "near_miss_m": None}
+                 "near_miss_m": None, "init": None}
 """Options added after the first runs were saved, with the value those runs had."""
 
 
@@ -148,6 +152,30 @@ def scenario_names(o: Options) -> list[str]:
     return names
 
 
+def crowd_net_from(checkpoint: str, hidden: int | None = None):
+    """A :class:`~crowdnav_mz.policies.learned.CrowdPolicyNet` holding the crowd of
+    ``checkpoint`` (a shipped name or a file): its actor and log standard deviation, and its
+    critic when the file has one (else the critic is freshly initialised). Returns the network,
+    whether its critic came from the file, and the file's data. ``ValueError`` when ``hidden``
+    is given and differs from the file's width."""
+    import torch
+
+    from crowdnav_mz.policies.learned import CrowdPolicyNet, load_checkpoint
+
+    data = load_checkpoint(checkpoint)
+    width = int(data.get("config", {}).get("hidden", 64))
+    if hidden is not None and hidden != width:
+        raise ValueError(f"--hidden {hidden} differs from the {width} of the crowd {checkpoint!r}"
+                         " to start from")
+    net = CrowdPolicyNet(hidden=width)
+    net.actor.load_state_dict(data["actor"])
+    with torch.no_grad():
+        net.log_std.fill_(float(data["log_std"]))
+    if "critic" in data:
+        net.critic.load_state_dict(data["critic"])
+    return net, "critic" in data, data
+
+
 def env_options(o: Options) -> dict[str, Any]:
     """The :class:`crowdnav_mz.human_env.HumanCrowdEnv` arguments of ``o`` besides the scenario:
     its robot mix (built here, ``None`` without ``--robots``) and near-miss weights."""
@@ -178,7 +206,8 @@ def train(o: Options) -> dict[str, Any]:
              validate_every=o.validate_every, checkpoint_every=o.checkpoint_every,
              progress=o.progress) as run:
         torch.manual_seed(o.seed)
-        net = CrowdPolicyNet(hidden=o.hidden)
+        net = (CrowdPolicyNet(hidden=o.hidden) if o.init is None
+               else crowd_net_from(o.init, o.hidden)[0])
         optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
         agent_steps = 0
         st = run.load()
@@ -197,6 +226,8 @@ def train(o: Options) -> dict[str, Any]:
         walls = [sc.wall_segments().astype(np.float32) for sc in scenarios]
         config = {"hidden": o.hidden, "seed": o.seed, "num_envs": o.num_envs, "rollout": o.rollout,
                   "overrides": scenario_overrides(o)}
+        if o.init is not None:
+            config["init"] = o.init
         if o.robots:
             config.update(robots=o.robots, robot_near_miss=o.robot_near_miss,
                           human_near_miss=o.human_near_miss, near_miss_m=o.near_miss_m)
@@ -226,10 +257,11 @@ def train(o: Options) -> dict[str, Any]:
                 score = metrics["goal_rate"] - metrics["collision_rate"] - metrics["wall_hit_rate"]
                 if run.validated(done, score, metrics, agent_steps=agent_steps, score=score):
                     run.save("best.pt", checkpoint_dict(net, label, done, agent_steps,
-                                                        {"validation": metrics}, config))
+                                                        {"validation": metrics}, config, critic=True))
             if run.checkpoint_due(done):
                 run.save("last.pt", checkpoint_dict(net, label, done, agent_steps,
-                                                    {"validation": run.last_validation}, config))
+                                                    {"validation": run.last_validation}, config,
+                                                    critic=True))
                 run.checkpoint(done, {"agent_steps": agent_steps, "net": net.state_dict(),
                                       "optimizer": optimizer.state_dict()})
     return {"updates": o.updates, "agent_steps": agent_steps, "best_validation_score": run.best,

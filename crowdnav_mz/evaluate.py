@@ -52,7 +52,8 @@ __all__ = ["episode_trajectory", "evaluate", "main", "make_robot", "run_episodes
 def main(argv: list[str] | None = None) -> int:
     p = CommandParser(prog="python -m crowdnav_mz.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("--robot", default=None,
-                   help="robot agent: orca (the default), or package.module:Class")
+                   help="robot agent: orca (the default), still (stands where it starts), linear"
+                        " (straight to its goal, blind to the crowd), or package.module:Class")
     p.add_argument("--checkpoint", default=None,
                    help="evaluate a trained robot from this checkpoint (best.pt / last.pt of a"
                         " training run) instead of --robot")
@@ -67,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="scenario name or path to a .toml file (default complex; with"
                         " --paper-tables: which of the paper's scenarios, comma-separated, default all)")
     p.add_argument("--humans", default=None,
-                   help="crowd model: orca, social_force, learned, linear, or package.module:Class"
+                   help="crowd model: orca, social_force, learned, learned_reactive, linear, or"
+                        " package.module:Class"
                         " (default: the scenario's); several, comma-separated, give one table row each")
     p.add_argument("--humans-checkpoint", default=None,
                    help="for --humans learned: a crowd checkpoint of train_humans (best.pt/last.pt)"

@@ -62,8 +62,10 @@ FORMAT, VERSION = CROWD_FORMAT, CROWD_VERSION
 """The format and version of learned-crowd checkpoints (named where every kind of file is read:
 :mod:`crowdnav_mz.agents.checkpoint`)."""
 DATA_DIR = Path(__file__).resolve().parent / "data"
-SHIPPED = {"default": "learned_default.pt"}
-"""Shipped crowd models by name (files in ``crowdnav_mz/policies/data``)."""
+SHIPPED = {"default": "learned_default.pt", "reactive": "learned_reactive.pt"}
+"""Shipped crowd models by name (files in ``crowdnav_mz/policies/data``): ``default`` (the
+robot-blind crowd, ``--humans learned``) and ``reactive`` (trained with robots in the scene,
+``--humans learned_reactive``)."""
 
 _DIST_CAP_M = 6.0
 _POS_SCALE_M = 3.0
@@ -496,3 +498,15 @@ class Learned(HumanPolicy):
 
     def params(self) -> dict[str, Any]:
         return {"checkpoint": self.checkpoint}
+
+
+class LearnedReactive(Learned):
+    """The shipped robot-aware crowd (``--humans learned_reactive``): :class:`Learned` with the
+    ``reactive`` model, trained by ``python -m crowdnav_mz.train_humans --robots orca,still,linear``
+    with the robot in the scene and visible to the humans (its manifest says how). Another
+    checkpoint can be given as for :class:`Learned`."""
+
+    name = "learned_reactive"
+
+    def __init__(self, checkpoint: str | os.PathLike = "reactive") -> None:
+        super().__init__(checkpoint)

@@ -258,3 +258,40 @@ def test_training_with_a_robot_mix_resumes_exactly_and_records_the_mix(tmp_path)
         train(_opts(tmp_path / "d", robots="nobody"))
     with pytest.raises(ValueError, match="robot_near_miss"):
         train(_opts(tmp_path / "e", robot_near_miss=-1.0))
+
+
+def test_the_shipped_reactive_crowd_was_trained_with_robots_and_keeps_away_from_them():
+    from crowdnav_mz import policies
+
+    crowd = policies.make("learned_reactive")
+    assert crowd.name == "learned_reactive"
+    assert crowd.info["config"]["robots"] == "orca,still,linear"
+    assert "--robots orca,still,linear" in crowd.info["manifest"]["command"]
+    blind = policies.make("learned")
+    assert "robots" not in blind.info["config"]                  # the robot-blind one stays
+    robot = [ORCARobot()]
+    reactive = evaluate_crowd(crowd, "complex", episodes=20, split="val", robots=robot)
+    seen_by_blind = evaluate_crowd(blind, "complex", episodes=20, split="val", robots=robot)
+    assert reactive["goal_rate"] >= 0.9
+    assert reactive["robot_near_miss_rate"] < seen_by_blind["robot_near_miss_rate"] / 3
+    assert reactive["robot_collision_rate"] <= seen_by_blind["robot_collision_rate"]
+
+
+def test_training_can_start_from_a_trained_crowd(tmp_path):
+    from crowdnav_mz.crowd_training import crowd_net_from
+
+    start = load_checkpoint("default")
+    train(_opts(tmp_path / "a", updates=1, init="default", lr=1e-6))
+    a = load_checkpoint(tmp_path / "a" / "last.pt")
+    assert a["config"]["init"] == "default"
+    # One update at a tiny learning rate moves the weights a little from the file's, not from
+    # a fresh network's.
+    assert any(not torch.equal(a["actor"][k], v) for k, v in start["actor"].items())
+    for k, v in start["actor"].items():
+        assert torch.allclose(a["actor"][k], v, atol=1e-4), k
+    net, has_critic, _ = crowd_net_from("default")
+    assert not has_critic and net.hidden == 64
+    with pytest.raises(ValueError, match="--hidden 32 differs from the 64"):
+        train(_opts(tmp_path / "b", updates=1, init="default", hidden=32))
+    with pytest.raises(ValueError, match="neither a shipped model"):
+        train(_opts(tmp_path / "c", updates=1, init="nobody"))

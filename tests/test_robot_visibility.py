@@ -31,15 +31,17 @@ def first_velocity(crowd: str, visible: bool, robot_at=(0.0, -1.8)) -> np.ndarra
     return model.act(np.stack([obs[a] for a in env.human_agents]))[0]
 
 
-@pytest.mark.parametrize("crowd", ["orca", "social_force", "learned"])
+@pytest.mark.parametrize("crowd", ["orca", "social_force", "learned", "learned_reactive"])
 def test_a_visible_robot_in_a_humans_path_changes_what_each_crowd_model_does(crowd):
     unseen = first_velocity(crowd, visible=False)
     seen = first_velocity(crowd, visible=True)
-    # Without the robot in its observation the human heads for its goal, up (the learned crowd
-    # about 6 degrees off).
-    assert unseen[1] > 0.95 and abs(unseen[0]) < 0.15, unseen
+    # Without the robot in its observation the human heads for its goal, up (the robot-blind
+    # learned crowd about 6 degrees off; the reactive one, trained to keep its distance from
+    # other humans too, 26 degrees away from the two standing 3.5 m to its side).
+    assert unseen[1] > 0.85 and abs(unseen[0]) < 0.5, unseen
     # With it, the robot standing 1.2 m ahead holds the human back (measured: ORCA 0.87 m/s
-    # towards the goal and turning aside, social force 0.97, the learned crowd 0.93).
+    # towards the goal and turning aside, social force 0.97, the robot-blind learned crowd 0.93,
+    # the reactive one steps back, -0.20 m/s).
     assert seen[1] < unseen[1] - 0.02, (seen, unseen)
 
 
