@@ -7,6 +7,7 @@ Entry points, in PettingZoo's convention::
     aec = crowdnav_mz.env(scenario="complex")               # AEC view (parallel_to_aec)
     crowd = crowdnav_mz.policies.make("orca")               # a crowd model
     robot_env = crowdnav_mz.make_robot_env("complex", humans="orca")   # gymnasium.Env
+    humans = crowdnav_mz.crowd_env("complex", robots="orca,still")     # the humans' ParallelEnv
     robot_env = gymnasium.make("crowdnav_mz/CrowdNav-v0", scenario="complex")   # the same
 
 PettingZoo keeps no environment registry, so the entry points above are the registration.
@@ -49,11 +50,27 @@ def make_robot_env(scenario: str | Scenario = "complex", humans: Any = None, **o
     return RobotEnv(scenario, humans=humans, **options)
 
 
+def crowd_env(scenario: str | Scenario = "complex", robots: Any = None, **options: Any):
+    """The humans' view of :func:`parallel_env` (:class:`crowdnav_mz.human_env.HumanCrowdEnv`):
+    a ``ParallelEnv`` of the human agents, each leaving at its goal, with the robot parked out of
+    sight (``robots=None``) or driven by a robot drawn per episode from ``robots`` — robot
+    agents, or names as ``train_humans --robots`` takes them (``"orca,still,linear"``:
+    :func:`crowdnav_mz.evaluation.robot_mix`) — and visible to the humans."""
+    from crowdnav_mz.human_env import HumanCrowdEnv
+
+    if isinstance(robots, str):
+        from crowdnav_mz.evaluation import robot_mix
+
+        robots = robot_mix(robots)
+    return HumanCrowdEnv(scenario, robots=robots, **options)
+
+
 ROBOT_ENV_ID = "crowdnav_mz/CrowdNav-v0"
 """Gymnasium id of the single-robot view: ``gymnasium.make(ROBOT_ENV_ID, scenario="simple")``."""
 
 if ROBOT_ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv")
 
-__all__ = ["ROBOT_ENV_ID", "CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios", "env",
-           "load_scenario", "make_robot_env", "parallel_env", "policies", "raw_env"]
+__all__ = ["ROBOT_ENV_ID", "CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios",
+           "crowd_env", "env", "load_scenario", "make_robot_env", "parallel_env", "policies",
+           "raw_env"]

@@ -48,6 +48,14 @@ def test_the_crowd_env_is_the_main_env_with_the_robot_driven_inside_and_seen():
     assert np.allclose(slots[:, N_RADIUS], env.scenario.robot.radius_m)
 
 
+def test_the_package_entry_point_builds_the_crowd_env_from_robot_names():
+    import crowdnav_mz
+
+    env = crowdnav_mz.crowd_env("complex", robots="still,linear")
+    assert [type(r).__name__ for r in env.robots] == ["StillRobot", "LinearRobot"]
+    assert crowdnav_mz.crowd_env("simple").robots is None
+
+
 def test_the_robot_blind_crowd_env_parks_the_robot_out_of_sight():
     env = HumanCrowdEnv("complex")
     env.reset(seed=4)
