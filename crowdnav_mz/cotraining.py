@@ -56,7 +56,8 @@ class Options:
     crowd_init: str = option("reactive", "the crowd to start from: a shipped learned crowd"
                                          " (default, reactive) or a train_humans checkpoint")
     robot_batches: int | None = option(None, "the robot's gradient steps per episode (default:"
-                                             " the starting checkpoint's, 50 for the shipped ones)")
+                                             " the starting checkpoint's, 50 for the shipped ones)",
+                                         type=int)
     robots: str = option("", "other robots in the crowd's mix beside the co-trained one"
                              " (comma-separated, as train_humans --robots; default none)")
     critic_warmup: int = option(5, "updates that fit the crowd's critic alone before the first"
@@ -76,7 +77,7 @@ class Options:
     robot_near_miss: float = option(ROBOT_NEAR_MISS, "the humans' robot near-miss weight per metre")
     human_near_miss: float = option(0.0, "the humans' near-miss weight between humans per metre")
     near_miss_m: float | None = option(None, "near-miss distance (m; default the scenario's"
-                                             " discomfort distance)")
+                                             " discomfort distance)", type=float)
     val_episodes: int = option(50, "validation episodes of each side after every round")
     seed: int = option(0, "seed of the whole run")
     out: str = option("runs/cotrain", "output directory (default runs/cotrain-<scenario>-seed<seed>)",
@@ -113,6 +114,10 @@ def _check(o: Options) -> None:
     if not 0 < o.gamma <= 1 or not 0 <= o.gae_lambda <= 1 or o.lr <= 0:
         raise ValueError("gamma must be in (0, 1], gae_lambda in [0, 1] and lr > 0; got"
                          f" {o.gamma}, {o.gae_lambda}, {o.lr}")
+    m = o.near_miss_m
+    if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float))
+                          or not math.isfinite(m) or m < 0):
+        raise ValueError(f"near_miss_m must be a finite number >= 0 (or None), got {m!r}")
     c = o.collision_reward
     if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c > 0:
         raise ValueError(f"collision_reward must be a finite number <= 0, got {c!r}")

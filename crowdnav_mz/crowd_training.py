@@ -72,7 +72,7 @@ class Options:
                          f" robot below --near-miss-m; default {ROBOT_NEAR_MISS})")
     human_near_miss: float = option(0.0, "weight per metre of a near miss between humans (default 0)")
     near_miss_m: float | None = option(None, "near-miss distance in metres (default: the"
-                                             " scenario's discomfort distance, 0.2)")
+                                             " scenario's discomfort distance, 0.2)", type=float)
     init: str | None = option(None, "start from this crowd instead of fresh networks: a shipped"
                                     " learned crowd (default, reactive) or a train_humans"
                                     " checkpoint (its actor and standard deviation, and its"

@@ -95,7 +95,9 @@ def test_cotrain_command_reports_bad_options_on_one_line(tmp_path, capsys):
     for args, message in ((["--rounds", "0"], "rounds must be an integer >= 1"),
                           (["--robot-init", "nobody"], "robot_init 'nobody' is neither"),
                           (["--crowd-init", "nobody"], "neither a shipped model"),
-                          (["--robots", "nobody"], "unknown robot 'nobody'")):
+                          (["--robots", "nobody"], "unknown robot 'nobody'"),
+                          (["--robot-batches", "0"], "robot_batches must be an integer >= 1, got 0"),
+                          (["--near-miss-m", "-1"], "near_miss_m must be a finite number >= 0")):
         with pytest.raises(SystemExit) as exc:
             main([*args, "--out", str(tmp_path / "x"), "--no-progress"])
         assert exc.value.code == 2
