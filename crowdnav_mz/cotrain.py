@@ -1,22 +1,24 @@
-"""Co-train a robot and a crowd in the one parallel environment: ``python -m crowdnav_mz.cotrain --scenario complex --rounds 4``.
+"""Co-train a robot and a crowd in the one parallel environment: ``python -m crowdnav_mz.cotrain --scenario complex``.
 
 The D3QN robot and the PPO crowd learn in alternating rounds
 (:mod:`crowdnav_mz.cotraining`), each against the other as it stands, in the scenario's
 :class:`~crowdnav_mz.env.CrowdNavParallelEnv` with the robot visible to the humans:
 
-1. the robot plays ``--robot-episodes`` training episodes among the current crowd and learns
-   after each (the recipe of ``python -m crowdnav_mz.train``: the starting checkpoint's
-   training configuration, one replay buffer kept across rounds, the target network copied every
-   ``target_update_episodes`` robot episodes, the curiosity weight of the episodes the starting
-   robot had played plus these);
-2. the crowd takes ``--crowd-updates`` PPO updates (the recipe of
+1. the robot plays ``--robot-episodes`` (60) training episodes among the current crowd and
+   learns after each (the recipe of ``python -m crowdnav_mz.train``: the starting checkpoint's
+   training configuration, except ``--robot-batches`` (10) gradient steps per episode; one
+   replay buffer kept across rounds, the target network copied every ``target_update_episodes``
+   robot episodes, the curiosity weight of the episodes the starting robot had played plus
+   these);
+2. the crowd takes ``--crowd-updates`` (15) PPO updates (the recipe of
    ``python -m crowdnav_mz.train_humans``: its rewards, near-miss terms and collision weight)
    with ``robot_0`` driven by a frozen copy of that robot, plus the robots of ``--robots`` if
    given, one drawn per episode.
 
 Both start from trained models — the robot from ``--robot-init`` (default the shipped
 ``hyp2nav-e2-complex``, trained among ORCA humans that do not see it), the crowd from
-``--crowd-init`` (default the shipped robot-aware ``reactive`` crowd). A starting crowd file
+``--crowd-init`` (default the shipped robot-aware ``reactive`` crowd); ``--rounds`` (6) rounds
+in all. A starting crowd file
 without a critic (the shipped ones keep only the actor) gets ``--critic-warmup`` updates that fit
 a fresh critic alone before the first crowd phase. After every round both are validated on the
 validation split — the robot among the crowd (success, collision, timeout, time) and the crowd

@@ -48,16 +48,15 @@ class Options:
     """Command-line options of the co-trainer (also usable from Python: ``train(Options(...))``)."""
 
     scenario: str = option("complex", "scenario name or .toml path (default complex)")
-    rounds: int = option(4, "rounds in total (each: a robot phase, then a crowd phase)")
-    robot_episodes: int = option(100, "robot training episodes per round")
-    crowd_updates: int = option(20, "crowd PPO updates per round")
+    rounds: int = option(6, "rounds in total (each: a robot phase, then a crowd phase)")
+    robot_episodes: int = option(60, "robot training episodes per round")
+    crowd_updates: int = option(15, "crowd PPO updates per round")
     robot_init: str = option("hyp2nav-e2-complex", "the robot to start from: a shipped robot or a"
                                                    " robot checkpoint (.pt) of train")
     crowd_init: str = option("reactive", "the crowd to start from: a shipped learned crowd"
                                          " (default, reactive) or a train_humans checkpoint")
-    robot_batches: int | None = option(None, "the robot's gradient steps per episode (default:"
-                                             " the starting checkpoint's, 50 for the shipped ones)",
-                                         type=int)
+    robot_batches: int | None = option(10, "the robot's gradient steps per episode (default 10;"
+                                           " the shipped robots trained with 50)", type=int)
     robots: str = option("", "other robots in the crowd's mix beside the co-trained one"
                              " (comma-separated, as train_humans --robots; default none)")
     critic_warmup: int = option(5, "updates that fit the crowd's critic alone before the first"
@@ -78,7 +77,7 @@ class Options:
     human_near_miss: float = option(0.0, "the humans' near-miss weight between humans per metre")
     near_miss_m: float | None = option(None, "near-miss distance (m; default the scenario's"
                                              " discomfort distance)", type=float)
-    val_episodes: int = option(50, "validation episodes of each side after every round")
+    val_episodes: int = option(30, "validation episodes of each side after every round")
     seed: int = option(0, "seed of the whole run")
     out: str = option("runs/cotrain", "output directory (default runs/cotrain-<scenario>-seed<seed>)",
                       cli_default=None)
