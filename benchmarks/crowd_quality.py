@@ -16,7 +16,8 @@ time of the model's ``act`` per crowd step). Without ``--robot`` the robot is pa
 comma-separated, are a mix drawn per episode) drives the robot through the scene, visible to
 every crowd model, and adds ``robot_collision_rate`` (humans that overlapped the robot during a
 step) and ``robot_near_miss_rate`` (humans that came within 0.2 m of it); ``collision_rate``
-counts either kind of overlap. Prints a JSON list of records.
+counts either kind of overlap. A crowd given as a ``.pt`` path is that learned-crowd checkpoint
+(a ``train_humans`` ``best.pt``). Prints a JSON list of records.
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     for scenario in a.scenarios.split(","):
         for name in a.crowds.split(","):
-            crowd = _Timed(policies.make(name))
+            crowd = _Timed(policies.make("learned", checkpoint=name) if name.endswith(".pt")
+                           else policies.make(name))
             t = time.perf_counter()
             robots = robot_mix(a.robot) if a.robot else None
             s = evaluate_crowd(crowd, scenario, episodes=a.episodes, first_seed=a.first_seed,

@@ -157,7 +157,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.agents.checkpoint import checkpoint_dict as robot_checkpoint
     from crowdnav_mz.agents.d3qn import D3QNRobot, ReplayBuffer
     from crowdnav_mz.agents.ppo import checkpoint_dict as crowd_checkpoint
-    from crowdnav_mz.crowd_training import crowd_net_from, crowd_update
+    from crowdnav_mz.crowd_training import crowd_net_from, crowd_update, pool_stats
     from crowdnav_mz.datafiles import COTRAIN_RESUME_FORMAT
     from crowdnav_mz.evaluation import progress_bar, robot_mix, run_episodes
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
@@ -269,18 +269,14 @@ def train(o: Options) -> dict[str, Any]:
             fresh_critic = False
             t2 = time.perf_counter()
 
-            def pooled(key: str) -> float:
-                n = sum(s["humans_done"] for s in stats_all)
-                return (sum(s[key] * s["humans_done"] for s in stats_all if s["humans_done"]) / n
-                        if n else math.nan)
-
+            pooled = pool_stats(stats_all)
             row = {"round": done, "robot_episodes": robot_episodes,
                    "robot_success_rate": events.count("success") / len(events),
                    "robot_collision_rate": events.count("collision") / len(events),
                    "robot_return": float(np.mean(returns)), "crowd_updates": crowd_updates,
-                   "crowd_goal_rate": pooled("goal_rate"),
-                   "crowd_collision_rate": pooled("collision_rate"),
-                   "crowd_return": pooled("return"),
+                   "crowd_goal_rate": pooled["goal_rate"],
+                   "crowd_collision_rate": pooled["collision_rate"],
+                   "crowd_return": pooled["return"],
                    "policy_loss": float(np.mean([x["policy_loss"] for x in losses_all])),
                    "value_loss": float(np.mean([x["value_loss"] for x in losses_all])),
                    "td": float(np.nanmean(tds)) if not all(map(math.isnan, tds)) else math.nan,
@@ -294,7 +290,7 @@ def train(o: Options) -> dict[str, Any]:
                                    progress=False)
             rs = summarize(records, gamma, robot_scenario.reward.discomfort_dist_m)
             cs = evaluate_crowd(crowd, scenario, episodes=o.val_episodes, split="val",
-                                robots=[_snapshot(learner, label)],
+                                robots=[frozen],
                                 robot_near_miss=o.robot_near_miss, near_miss_m=o.near_miss_m)
             metrics = {"robot_success_rate": rs["success_rate"],
                        "robot_collision_rate": rs["collision_rate"],

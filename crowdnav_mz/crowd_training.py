@@ -292,11 +292,12 @@ def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o:
     if bad:
         raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"
                                  f" last checkpoint in {str(out)!r} is from before it")
-    return losses, _pool_stats([b["stats"] for b in batches]), t_roll, t_learn
+    return losses, pool_stats([b["stats"] for b in batches]), t_roll, t_learn
 
 
-def _pool_stats(stats: list[dict[str, Any]]) -> dict[str, Any]:
-    """Rollout statistics of several scenarios pooled over their humans."""
+def pool_stats(stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rollout statistics (:func:`crowdnav_mz.agents.ppo.collect`) of several rollouts pooled
+    over their humans."""
     done = sum(s["humans_done"] for s in stats)
 
     def pooled(key: str) -> float:

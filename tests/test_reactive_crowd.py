@@ -170,25 +170,34 @@ def test_crowd_env_argument_errors():
 def test_the_still_robot_stands_and_the_linear_robot_walks_to_its_goal_and_stops():
     from crowdnav_mz.wrappers import RobotEnv
 
-    for robot, reaches in ((StillRobot(), False), (LinearRobot(), True)):
+    for robot in (StillRobot(), LinearRobot()):
         env = RobotEnv("simple", humans="linear", robot__kinematics="velocity",
                        robot__visible=False)
         if hasattr(robot, "bind"):
             robot.bind(env.env)
         obs, _ = env.reset(seed=0)
-        start = env.env.world.position[0].copy()
-        events = []
+        e = env.env
+        far = e.world.position[1:] + 100.0          # the humans out of the way, standing
+        obs = e.set_state(human_positions=far, human_goals=far)[ROBOT]
+        start = e.world.position[0].copy()
+        steps = 0
         while True:
             obs, _, term, trunc, info = env.step(robot.act(obs))
-            events.append(info["event"])
+            steps += 1
             if term or trunc:
                 break
-        if not reaches:
-            assert np.allclose(env.env.world.position[0], start)
+        if isinstance(robot, StillRobot):
+            assert info["event"] == "timeout" and np.allclose(e.world.position[0], start)
         else:
-            # Linear humans ignore the robot and the robot ignores them: it reaches its goal
-            # unless one walks into it.
-            assert events[-1] in ("success", "collision")
+            # Straight at v_pref: success on the first step that ends within its radius of the
+            # goal, on the line to it.
+            d = np.linalg.norm(e.robot_goal - start)
+            r = e.scenario.robot.radius_m
+            assert info["event"] == "success"
+            assert steps == int(np.ceil((d - r) / (e.robot_v_pref * e.dt)))
+            gap = e.robot_goal - e.world.position[0]
+            assert np.linalg.norm(gap) < r
+            assert abs(np.cross(gap, e.robot_goal - start)) < 1e-9
     batch = LinearRobot(time_step_s=0.25).act(np.tile(obs, (3, 1)))
     assert batch.shape == (3, 2)
     with pytest.raises(ValueError, match="at least 9 columns"):
@@ -232,6 +241,7 @@ def test_evaluate_crowd_with_a_robot_counts_robot_overlaps_and_near_misses():
     # Linear humans walk through the robot standing at the edge of the circle when it is on
     # their line; counted among the collisions, apart from the human-human ones.
     assert seen["robots"] == ["still"]
+    assert seen["robot_collision_rate"] > 0 and seen["robot_near_miss_rate"] > 0
     assert seen["collision_rate"] >= seen["human_collision_rate"]
     assert seen["collision_rate"] <= seen["human_collision_rate"] + seen["robot_collision_rate"]
 
