@@ -29,14 +29,17 @@ def test_aec_api_through_converter():
 
 
 def test_shipped_scenarios_are_the_papers():
-    assert crowdnav_mz.available_scenarios() == ["complex", "complex_square", "corridor", "doorway",
-                                                 "generalization", "simple"]
+    assert crowdnav_mz.available_scenarios() == ["cluttered", "complex", "complex_square", "corridor",
+                                                 "corridor_room", "doorway", "generalization",
+                                                 "simple"]
     counts = {name: [(g.spawn, g.count) for g in crowdnav_mz.load_scenario(name).humans]
               for name in crowdnav_mz.available_scenarios()}
     assert counts == {"simple": [("circle", 5)], "complex": [("circle", 5), ("square", 5)],
                       "complex_square": [("square", 10)],
                       "generalization": [("circle", 5), ("square", 15)],
-                      "corridor": [("square", 6)], "doorway": [("circle", 5)]}
+                      "corridor": [("square", 6)], "doorway": [("circle", 5)],
+                      "cluttered": [("circle", 4), ("square", 4)],
+                      "corridor_room": [("square", 6), ("circle", 3)]}
     assert [len(crowdnav_mz.load_scenario(n).obstacles) for n in ("corridor", "doorway")] == [2, 2]
     assert not any(crowdnav_mz.load_scenario(n).obstacles
                    for n in ("simple", "complex", "complex_square", "generalization"))
