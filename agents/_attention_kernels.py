@@ -22,8 +22,10 @@ import torch
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True)
-def _attention_forward(left, right, w2, b2, slope, allowed, scores, weights):
-    """Scores ``s``, then LeakyReLU, masked row softmax → ``weights``."""
+def _attention_forward(left, right, w2, b2, slope, allowed, key_mask, scores, weights):
+    """Scores ``s``, then LeakyReLU, masked row softmax → ``weights``: pair ``(i, j)`` of sample
+    ``b`` takes part when ``allowed[i, j]`` and ``key_mask[b, j]`` (the per-sample mask of
+    padding nodes; all true without them)."""
     n_b, m, h = left.shape
     n = right.shape[1]
     for b in nb.prange(n_b):
@@ -37,11 +39,11 @@ def _attention_forward(left, right, w2, b2, slope, allowed, scores, weights):
                         s += w2[k] * v
                 scores[b, i, j] = s
                 e = s if s > 0 else slope * s
-                if allowed[i, j] and e > top:
+                if allowed[i, j] and key_mask[b, j] and e > top:
                     top = e
             total = 0.0
             for j in range(n):
-                if allowed[i, j]:
+                if allowed[i, j] and key_mask[b, j]:
                     s = scores[b, i, j]
                     e = s if s > 0 else slope * s
                     x = np.exp(e - top)
@@ -103,6 +105,13 @@ def _forward_kernel(left: np.ndarray, right: np.ndarray):
     return _attention_forward if work >= PARALLEL_MIN_WORK else _attention_forward_serial
 
 
+def _key_mask(key_mask: torch.Tensor | None, b: int, n: int) -> np.ndarray:
+    """The key mask as a ``(B, N)`` bool array (all true when ``None``)."""
+    if key_mask is None:
+        return np.ones((b, n), dtype=np.bool_)
+    return np.ascontiguousarray(key_mask.detach().numpy())
+
+
 def _backward_kernel(left: np.ndarray, right: np.ndarray):
     work = left.shape[0] * left.shape[1] * right.shape[1] * left.shape[2]
     return _attention_backward if work >= PARALLEL_MIN_WORK else _attention_backward_serial
@@ -110,13 +119,14 @@ def _backward_kernel(left: np.ndarray, right: np.ndarray):
 
 class _PairAttention(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, left, right, w2, b2, slope, allowed):
+    def forward(ctx, left, right, w2, b2, slope, allowed, key_mask):
         l_np, r_np, w_np = _np(left), _np(right), _np(w2)
         shape = left.shape[:2] + (right.shape[1],)
         scores = np.empty(shape, dtype=l_np.dtype)
         weights = np.empty(shape, dtype=l_np.dtype)
         dt = l_np.dtype.type
-        _forward_kernel(l_np, r_np)(l_np, r_np, w_np, dt(b2.item()), dt(slope), allowed, scores, weights)
+        _forward_kernel(l_np, r_np)(l_np, r_np, w_np, dt(b2.item()), dt(slope), allowed, key_mask,
+                                    scores, weights)
         ctx.slope = slope
         ctx.np_saved = (scores, weights)
         ctx.save_for_backward(left, right, w2)
@@ -135,22 +145,27 @@ class _PairAttention(torch.autograd.Function):
                             d_left, d_right, d_w2_rows, d_b2_rows)
         return (torch.from_numpy(d_left), torch.from_numpy(d_right),
                 torch.from_numpy(d_w2_rows.sum(0)), torch.from_numpy(d_b2_rows.sum(0, keepdims=True)),
-                None, None)
+                None, None, None)
 
 
 def pair_attention(left: torch.Tensor, right: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor,
-                   slope: float, allowed: np.ndarray) -> torch.Tensor:
+                   slope: float, allowed: np.ndarray, key_mask: torch.Tensor | None = None
+                   ) -> torch.Tensor:
     """Attention weights ``(B, M, N)`` of ``M`` query nodes (``left``, ``(B, M, H)``) over ``N``
     nodes (``right``, ``(B, N, H)``): ``softmax_j(LeakyReLU_slope(s_ij))`` over the pairs with
-    ``allowed[i, j]`` (a boolean ``(M, N)`` array; every row must allow at least one ``j``),
-    ``s`` as in :func:`pair_scores`."""
+    ``allowed[i, j]`` (a boolean ``(M, N)`` array) and, when ``key_mask`` ``(B, N)`` (bool) is
+    given, ``key_mask[b, j]``; every row must keep at least one ``j``. ``s`` as in
+    :func:`pair_scores`. Pairs left out get weight 0 exactly."""
     if left.device.type != "cpu":
         e = torch.nn.functional.leaky_relu(pair_scores(left, right, w2, b2), slope)
-        e = e.masked_fill(~torch.as_tensor(allowed, device=e.device), float("-inf"))
-        return torch.softmax(e, -1)
+        forbidden = ~torch.as_tensor(allowed, device=e.device)
+        if key_mask is not None:
+            forbidden = forbidden | ~key_mask[:, None, :]
+        return torch.softmax(e.masked_fill(forbidden, float("-inf")), -1)
+    mask_np = _key_mask(key_mask, left.shape[0], right.shape[1])
     if torch.is_grad_enabled() and (left.requires_grad or right.requires_grad or w2.requires_grad
                                     or b2.requires_grad):
-        return _PairAttention.apply(left, right, w2, b2, float(slope), allowed)
+        return _PairAttention.apply(left, right, w2, b2, float(slope), allowed, mask_np)
     # No gradient wanted (targets, planning): call the kernel without autograd's bookkeeping.
     l_np = _np(left)
     shape = left.shape[:2] + (right.shape[1],)
@@ -158,7 +173,8 @@ def pair_attention(left: torch.Tensor, right: torch.Tensor, w2: torch.Tensor, b2
     weights = np.empty(shape, dtype=l_np.dtype)
     dt = l_np.dtype.type
     r_np = _np(right)
-    _forward_kernel(l_np, r_np)(l_np, r_np, _np(w2), dt(b2.item()), dt(slope), allowed, scores, weights)
+    _forward_kernel(l_np, r_np)(l_np, r_np, _np(w2), dt(b2.item()), dt(slope), allowed, mask_np,
+                                scores, weights)
     return torch.from_numpy(weights)
 
 

@@ -68,7 +68,7 @@ from crowdnav_mz.agents.networks import (N_ACTIONS, ROBOT_DIM, ModelConfig, QNet
                                          count_parameters, make_curiosity)
 from crowdnav_mz.agents.planning import Lookahead
 from crowdnav_mz.scenario import RewardSpec
-from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S
+from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S, robot_obs_dim
 
 
 @dataclass(frozen=True)
@@ -224,13 +224,13 @@ class D3QNLearner:
         self.model_config, self.train_config = model, train
         self.time_step_s, self.v_pref = float(time_step_s), float(v_pref)
         self.gamma_bar = train.gamma_per_s ** (self.time_step_s * self.v_pref)
-        self.lookahead = Lookahead(self.time_step_s, reward_weights)
+        self.lookahead = Lookahead(self.time_step_s, reward_weights, model.wall_nodes)
         self.reward_weights = reward_weights
         self.q = QNetwork(model)
         self.q_target = copy.deepcopy(self.q)
         for p in self.q_target.parameters():
             p.requires_grad_(False)
-        self.predictor = StatePredictor(self.time_step_s)
+        self.predictor = StatePredictor(self.time_step_s, model.wall_nodes)
         self.curiosity = make_curiosity(model)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=train.lr, fused=True)
         self.predictor_opt = torch.optim.Adam(self.predictor.parameters(), lr=train.predictor_lr, fused=True)
@@ -347,7 +347,7 @@ class D3QNLearner:
 
     def _update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
-        has_humans = obs.shape[1] > ROBOT_DIM
+        has_humans = obs.shape[1] > robot_obs_dim(0, self.model_config.wall_nodes)
         learned = self.curiosity_opt is not None
         self.q_opt.zero_grad(set_to_none=True)
         self.predictor_opt.zero_grad(set_to_none=True)
@@ -574,6 +574,13 @@ class D3QNRobot:
         if not math.isclose(float(env.dt), self.learner.time_step_s):
             raise ValueError(f"the robot was trained with a {self.learner.time_step_s} s time step;"
                              f" the scenario has {env.dt} s")
+        walls = getattr(env, "wall_nodes", 0)
+        if walls != self.learner.model_config.wall_nodes:
+            raise ValueError(
+                f"the robot reads observations with {self.learner.model_config.wall_nodes} wall"
+                f" nodes; the scenario's robot observation has {walls} (robot.wall_nodes): train"
+                f" a robot for it, or set the scenario's robot.wall_nodes to"
+                f" {self.learner.model_config.wall_nodes}")
 
     def reset(self, seed: int | None = None) -> None:
         """The planner is deterministic; nothing to reset."""

@@ -3,7 +3,9 @@
 Inputs are batches of robot observations ``(B, 9 + 5n)`` in the environment's layout
 (:mod:`crowdnav_mz.env`): the rotated joint state, robot row first, then ``n`` human rows
 ``(px, py, vx, vy, r_h + r_robot)``. ``n`` may be any number, 0 included: the graph has one node
-per agent.
+per agent. A model built with ``wall_nodes = w > 0`` (:class:`ModelConfig`; the scenario's
+``robot.wall_nodes``) reads ``(B, 9 + 5n + 7w)``: the same, then ``w`` wall nodes, nodes of their
+own type in every graph encoder of the model (:class:`GraphEncoder`).
 
 Parts
 -----
@@ -42,7 +44,7 @@ from torch import Tensor, nn
 from crowdnav_mz.agents import hyperbolic as hyp
 from crowdnav_mz.agents._attention_kernels import pair_attention, pair_scores
 from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_VEL, H_VX, HUMAN_DIM, N_ACTIONS,
-                                ROBOT_DIM, robot_obs_n_humans)
+                                ROBOT_DIM, W_MASK, WALL_DIM, WALL_FEATURES, robot_obs_n_humans)
 
 NODE_DIM = 32
 ATTENTION_SLOPE = 0.04
@@ -52,9 +54,19 @@ materialises the pair tensor: the reference implementation the benchmarks compar
 
 
 def split_obs(obs: Tensor) -> tuple[Tensor, Tensor]:
-    """``(B, 9 + 5n)`` → robot ``(B, ROBOT_DIM)`` and humans ``(B, n, HUMAN_DIM)``."""
+    """``(B, 9 + 5n)`` → robot ``(B, ROBOT_DIM)`` and humans ``(B, n, HUMAN_DIM)`` (an
+    observation without wall nodes; :func:`split_walls` for one with them)."""
     n = robot_obs_n_humans(obs.shape[-1])
     return obs[:, :ROBOT_DIM], obs[:, ROBOT_DIM:].reshape(obs.shape[0], n, HUMAN_DIM)
+
+
+def split_walls(obs: Tensor, n_walls: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``(B, 9 + 5n + 7w)`` → robot ``(B, ROBOT_DIM)``, humans ``(B, n, HUMAN_DIM)`` and wall
+    nodes ``(B, w, WALL_DIM)`` (``w = n_walls``)."""
+    n = robot_obs_n_humans(obs.shape[-1], n_walls)
+    end = ROBOT_DIM + HUMAN_DIM * n
+    return (obs[:, :ROBOT_DIM], obs[:, ROBOT_DIM:end].reshape(obs.shape[0], n, HUMAN_DIM),
+            obs[:, end:].reshape(obs.shape[0], n_walls, WALL_DIM))
 
 
 def mlp(dims: list[int], last_relu: bool = False) -> nn.Sequential:
@@ -74,6 +86,19 @@ def _humans_to_robot(m: int, n: int) -> Tensor:
     return (rows > 0) & (cols == 0)
 
 
+def _forbidden_pairs(n_agents: int, n_walls: int) -> Tensor:
+    """``(N, N)`` mask of the forbidden pairs of a graph of ``n_agents`` agent nodes (the robot,
+    then the humans) and ``n_walls`` wall nodes after them: humans attending to the robot, and
+    wall nodes attending to anything but themselves (a wall's feature is its own)."""
+    n = n_agents + n_walls
+    forbidden = _humans_to_robot(n, n)
+    if n_walls:
+        rows = torch.arange(n)[:, None]
+        cols = torch.arange(n)[None, :]
+        forbidden = forbidden | ((rows >= n_agents) & (rows != cols))
+    return forbidden
+
+
 class PairAttention(nn.Module):
     """One attention layer: ``e_ij = LeakyReLU(w2·ReLU(W1 [x_i, x_j] + b1) + b2)``, row softmax
     over the allowed pairs, ``H' = A H``. ``W1 [x_i, x_j]`` is computed as ``W1a x_i + W1b x_j``,
@@ -87,54 +112,91 @@ class PairAttention(nn.Module):
         self.score_hidden = nn.Linear(2 * dim, 2 * dim)
         self.score_out = nn.Linear(2 * dim, 1)
 
-    def forward(self, x: Tensor, allowed: np.ndarray, rows: int | None = None
-                ) -> tuple[Tensor, Tensor]:
-        """``H' = A x`` for the first ``rows`` nodes (default: all) and their weights ``A``."""
+    def forward(self, x: Tensor, allowed: np.ndarray, rows: int | None = None,
+                key_mask: Tensor | None = None, n_walls: int = 0) -> tuple[Tensor, Tensor]:
+        """``H' = A x`` for the first ``rows`` nodes (default: all) and their weights ``A``.
+        ``key_mask`` ``(B, N)`` (bool), when given, removes the nodes it is false for from every
+        row's softmax (padding wall nodes); ``n_walls``: how many of the last nodes are walls
+        (the forbidden pairs of the plain-torch path, :func:`_forbidden_pairs`)."""
         w = self.score_hidden.weight
         q = x if rows is None else x[:, :rows]
         left = F.linear(q, w[:, : self.dim], self.score_hidden.bias)     # (B, M, 2D)
         right = F.linear(x, w[:, self.dim:])                             # (B, N, 2D)
         if FUSED_ATTENTION and not torch.compiler.is_compiling():
             a = pair_attention(left, right, self.score_out.weight[0], self.score_out.bias,
-                               ATTENTION_SLOPE, allowed[: q.shape[1]])
+                               ATTENTION_SLOPE, allowed[: q.shape[1]], key_mask)
         else:
             e = F.leaky_relu(pair_scores(left, right, self.score_out.weight[0], self.score_out.bias),
                              ATTENTION_SLOPE)
-            a = torch.softmax(e.masked_fill(_humans_to_robot(q.shape[1], x.shape[1]), float("-inf")), -1)
+            if n_walls:
+                forbidden = _forbidden_pairs(x.shape[1] - n_walls, n_walls)[: q.shape[1]]
+            else:
+                forbidden = _humans_to_robot(q.shape[1], x.shape[1])
+            if key_mask is not None:
+                forbidden = forbidden | ~key_mask[:, None, :]
+            a = torch.softmax(e.masked_fill(forbidden, float("-inf")), -1)
         return torch.matmul(a, x), a
 
 
 class GraphEncoder(nn.Module):
-    """Crowd graph → node features ``(B, 1 + n, 32)``; row 0 is the robot's state embedding."""
+    """Crowd graph → node features ``(B, 1 + n + w, 32)``; row 0 is the robot's state embedding.
 
-    def __init__(self) -> None:
+    With ``wall_nodes = w > 0`` the observation's wall nodes (:mod:`crowdnav_mz.spaces`) are
+    nodes of their own type: a wall MLP 6→64→32 (ReLU after each layer) embeds their columns
+    but the mask (2,528 parameters more), the robot and the humans attend to them in both
+    layers, and they keep their own feature (a wall attends to itself only); padding nodes are
+    left out of every softmax. Nodes: robot, humans, walls, in the observation's order."""
+
+    def __init__(self, wall_nodes: int = 0) -> None:
         super().__init__()
+        self.wall_nodes = int(wall_nodes)
         self.robot_mlp = mlp([ROBOT_DIM, 64, NODE_DIM], last_relu=True)
         self.human_mlp = mlp([HUMAN_DIM, 64, NODE_DIM], last_relu=True)
+        if self.wall_nodes:
+            self.wall_mlp = mlp([WALL_FEATURES, 64, NODE_DIM], last_relu=True)
         self.attention = nn.ModuleList([PairAttention(), PairAttention()])
         self.last_attention: Tensor | None = None
 
     @staticmethod
     @functools.lru_cache(maxsize=64)
-    def allowed_pairs(n_nodes: int) -> np.ndarray:
-        """Which node ``j`` node ``i`` may attend to: all, except humans to the robot (node 0)."""
-        return ~_humans_to_robot(n_nodes, n_nodes).numpy()
+    def allowed_pairs(n_nodes: int, n_walls: int = 0) -> np.ndarray:
+        """Which node ``j`` node ``i`` may attend to: all, except humans to the robot (node 0)
+        and the last ``n_walls`` (wall) nodes to anything but themselves."""
+        return ~_forbidden_pairs(n_nodes - n_walls, n_walls).numpy()
 
     def forward(self, obs: Tensor, robot_only: bool = False) -> Tensor:
-        """Node features ``X + H1 + H2`` ``(B, 1 + n, 32)``; with ``robot_only`` just the robot's
-        row ``(B, 1, 32)`` (the second layer is then evaluated for that row alone)."""
-        robot, humans = split_obs(obs)
+        """Node features ``X + H1 + H2`` ``(B, 1 + n + w, 32)``; with ``robot_only`` just the
+        robot's row ``(B, 1, 32)`` (the second layer is then evaluated for that row alone)."""
+        w = self.wall_nodes
+        if w:
+            robot, humans, walls = split_walls(obs, w)
+        else:
+            robot, humans = split_obs(obs)
         x = self.robot_mlp(robot).unsqueeze(1)
         if humans.shape[1]:
             x = torch.cat([x, self.human_mlp(humans)], dim=1)
-        allowed = None if torch.compiler.is_compiling() else self.allowed_pairs(x.shape[1])
-        h1, a1 = self.attention[0](x, allowed)
-        rows = 1 if robot_only else None
-        h2, _ = self.attention[1](h1, allowed, rows)
+        if not w:
+            allowed = None if torch.compiler.is_compiling() else self.allowed_pairs(x.shape[1])
+            h1, a1 = self.attention[0](x, allowed)
+            rows = 1 if robot_only else None
+            h2, _ = self.attention[1](h1, allowed, rows)
+            self.last_attention = a1[:, 0].detach()
+            if robot_only:
+                return x[:, :1] + h1[:, :1] + h2
+            return x + h1 + h2
+        agents = x.shape[1]
+        mask = walls[..., W_MASK] > 0.5
+        x = torch.cat([x, self.wall_mlp(walls[..., :WALL_FEATURES]) * mask[..., None]], dim=1)
+        key_mask = torch.cat([torch.ones(x.shape[0], agents, dtype=torch.bool, device=x.device),
+                              mask], dim=1)
+        allowed = None if torch.compiler.is_compiling() else self.allowed_pairs(x.shape[1], w)
+        h1, a1 = self.attention[0](x, allowed, agents, key_mask, w)   # walls keep their feature
+        h1 = torch.cat([h1, x[:, agents:]], dim=1)
+        h2, _ = self.attention[1](h1, allowed, 1 if robot_only else agents, key_mask, w)
         self.last_attention = a1[:, 0].detach()
         if robot_only:
             return x[:, :1] + h1[:, :1] + h2
-        return x + h1 + h2
+        return x + h1 + torch.cat([h2, h1[:, agents:]], dim=1)
 
     def embed(self, obs: Tensor) -> Tensor:
         """The robot's 32-d state embedding ``(B, 32)``."""
@@ -219,12 +281,16 @@ class ModelConfig:
     E of the head; for ``sgd3qn`` ``None`` selects SG-D3QN's own 128-wide dueling head, an integer
     the Euclidean mirror of the HyperPlanner head. ``curiosity``: ``"hyper"``, ``"icm"``,
     ``"re3"`` or ``"none"``. ``curvature``: c of every hyperbolic map and layer.
+    ``wall_nodes``: the wall nodes of the observations the model reads (the scenario's
+    ``robot.wall_nodes``; 0, the paper's models, on open floors): every graph encoder of the
+    model (Q, state predictor, curiosity) then takes them as nodes of their own type.
     """
 
     agent: str = "hyp2nav"
     embedding_dim: int | None = 2
     curiosity: str = "hyper"
     curvature: float = 1.0
+    wall_nodes: int = 0
 
     def __post_init__(self) -> None:
         if self.agent not in ("hyp2nav", "sgd3qn"):
@@ -240,6 +306,9 @@ class ModelConfig:
         if not (isinstance(self.curvature, (int, float)) and math.isfinite(self.curvature)
                 and self.curvature > 0):
             raise ValueError(f"curvature must be a positive finite number, got {self.curvature!r}")
+        if isinstance(self.wall_nodes, bool) or not isinstance(self.wall_nodes, int) \
+                or self.wall_nodes < 0:
+            raise ValueError(f"wall_nodes must be a non-negative integer, got {self.wall_nodes!r}")
 
     @property
     def curiosity_dim(self) -> int:
@@ -255,7 +324,7 @@ class QNetwork(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        self.encoder = GraphEncoder()
+        self.encoder = GraphEncoder(config.wall_nodes)
         if config.agent == "hyp2nav":
             self.head: nn.Module = HyperPlannerHead(config.embedding_dim, config.curvature)
         elif config.embedding_dim is None:
@@ -269,19 +338,23 @@ class QNetwork(nn.Module):
 
 class StatePredictor(nn.Module):
     """Next human states ``(B, n, 5)`` in the *current* observation frame, from the current
-    observation: a constant-velocity step corrected by an MLP on each human's node feature."""
+    observation: a constant-velocity step corrected by an MLP on each human's node feature.
+    Walls are static: the predictor reads their nodes (the humans attend to them) but predicts
+    nothing for them; the look-ahead moves them into the next frame
+    (:class:`crowdnav_mz.agents.planning.Lookahead`)."""
 
-    def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S) -> None:
+    def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S, wall_nodes: int = 0) -> None:
         super().__init__()
         self.time_step_s = float(time_step_s)
-        self.encoder = GraphEncoder()
+        self.encoder = GraphEncoder(wall_nodes)
         self.motion = mlp([NODE_DIM, 64, HUMAN_DIM])
 
     def forward(self, obs: Tensor) -> Tensor:
-        _, humans = split_obs(obs)
+        w = self.encoder.wall_nodes
+        humans = split_walls(obs, w)[1] if w else split_obs(obs)[1]
         if humans.shape[1] == 0:
             return humans
-        delta = self.motion(self.encoder(obs)[:, 1:])
+        delta = self.motion(self.encoder(obs)[:, 1:1 + humans.shape[1]])
         base = torch.cat([humans[..., H_POS] + self.time_step_s * humans[..., H_VEL],
                           humans[..., H_VX:]], -1)
         return base + delta
@@ -343,11 +416,11 @@ class HyperCuriosity(_LearnedCuriosity):
     Poincaré distance ``d_P(φ(s'), f̂)``; β = 0.2, η = 0.1. 21,075 + 342·E + 2·E² parameters."""
 
     def __init__(self, embedding_dim: int = 2, curvature: float = 1.0, beta: float = 0.2,
-                 eta: float = 0.1) -> None:
+                 eta: float = 0.1, wall_nodes: int = 0) -> None:
         super().__init__()
         e = embedding_dim
         self.curvature, self.beta, self.eta = float(curvature), float(beta), float(eta)
-        self.encoder = GraphEncoder()
+        self.encoder = GraphEncoder(wall_nodes)
         self.f1 = hyp.HypLinear(NODE_DIM, 2 * e)
         self.f2 = hyp.HypLinear(2 * e, e)
         self.fwd1 = hyp.HypLinear(e + N_ACTIONS, 64)
@@ -382,10 +455,10 @@ class ICM(_LearnedCuriosity):
     graph encoder, 32→256→128), inverse 256→256→128→81, forward (128+81)→256→128→128. The error
     is ``½|φ(s') − f̂|²``; β = 0.2, η = 0.1."""
 
-    def __init__(self, beta: float = 0.2, eta: float = 0.1) -> None:
+    def __init__(self, beta: float = 0.2, eta: float = 0.1, wall_nodes: int = 0) -> None:
         super().__init__()
         self.beta, self.eta = float(beta), float(eta)
-        self.encoder = GraphEncoder()
+        self.encoder = GraphEncoder(wall_nodes)
         self.feature = mlp([NODE_DIM, 256, 128])
         self.inverse = mlp([256, 256, 128, N_ACTIONS])
         self.forward_model = mlp([128 + N_ACTIONS, 256, 128, 128])
@@ -409,12 +482,12 @@ class RE3(nn.Module):
     its k-th nearest neighbour among the batch's next states and ``σ`` a running standard
     deviation of those distances. Not trained (``loss`` is ``None``)."""
 
-    def __init__(self, beta: float = 0.2, k: int = 3) -> None:
+    def __init__(self, beta: float = 0.2, k: int = 3, wall_nodes: int = 0) -> None:
         super().__init__()
         if k < 1:
             raise ValueError(f"RE3 needs k >= 1, got {k}")
         self.beta, self.k = float(beta), int(k)
-        self.encoder = GraphEncoder()
+        self.encoder = GraphEncoder(wall_nodes)
         self.feature = mlp([NODE_DIM, 256, 128])
         for p in self.parameters():
             p.requires_grad_(False)
@@ -453,11 +526,11 @@ class RE3(nn.Module):
 
 def make_curiosity(config: ModelConfig) -> nn.Module | None:
     if config.curiosity == "hyper":
-        return HyperCuriosity(config.curiosity_dim, config.curvature)
+        return HyperCuriosity(config.curiosity_dim, config.curvature, wall_nodes=config.wall_nodes)
     if config.curiosity == "icm":
-        return ICM()
+        return ICM(wall_nodes=config.wall_nodes)
     if config.curiosity == "re3":
-        return RE3()
+        return RE3(wall_nodes=config.wall_nodes)
     return None
 
 
@@ -470,7 +543,7 @@ def count_parameters(module: nn.Module | None, trainable_only: bool = False) -> 
 def radius_and_attention(q: QNetwork, obs: np.ndarray) -> tuple[float, np.ndarray]:
     """For one robot observation: the radius of ``q``'s head embedding (geodesic ``d(0, z)`` for
     the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
-    attention layer ``(1 + n,)`` (entry 0: itself)."""
+    attention layer ``(1 + n + w,)`` (entry 0: itself; then the humans, then the wall nodes)."""
     with torch.no_grad():
         z = q.head.embed(q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32)))
         att = q.encoder.last_attention[0].numpy().copy()

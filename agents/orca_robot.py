@@ -52,6 +52,7 @@ class ORCARobot:
         self.safety_on = safety_on
         self._env: Any = None
         self._obstacles = None
+        self._wall_nodes = 0
 
     def bind(self, env: Any) -> None:
         """Take the time step of the environment the robot will act in, and its obstacles."""
@@ -60,6 +61,7 @@ class ORCARobot:
         obstacles = [o.vertices for o in getattr(scenario, "obstacles", ())]
         self._obstacles = build_obstacles(obstacles) if obstacles else None
         self._env = env if obstacles else None
+        self._wall_nodes = int(getattr(env, "wall_nodes", 0))
 
     def _frame_obstacles(self) -> tuple[np.ndarray, np.ndarray]:
         """The obstacle vertices and edge directions in the robot's observation frame."""
@@ -78,7 +80,7 @@ class ORCARobot:
         ``(B, 8 + 7n)`` (:mod:`crowdnav_mz.spaces`): own state at the origin (goal at
         ``(d_goal, 0)``), then the humans as neighbour slots."""
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
-        n = robot_obs_n_humans(obs.shape[1])
+        n = robot_obs_n_humans(obs.shape[1], self._wall_nodes)   # the wall nodes: ORCA reads the map
         b = obs.shape[0]
         rows = np.zeros((b, human_obs_dim(n)), np.float32)
         r_robot = obs[:, R_RADIUS]
@@ -86,7 +88,7 @@ class ORCARobot:
         rows[:, RADIUS] = r_robot
         rows[:, GX] = obs[:, R_GOAL_DIST]
         rows[:, V_PREF] = obs[:, R_V_PREF]
-        humans = obs[:, ROBOT_DIM:].reshape(b, n, HUMAN_DIM)
+        humans = obs[:, ROBOT_DIM:ROBOT_DIM + HUMAN_DIM * n].reshape(b, n, HUMAN_DIM)
         slots = rows[:, SELF_DIM:].reshape(b, n, NEIGHBOR_DIM)
         slots[..., N_POS] = humans[..., H_POS]
         slots[..., N_VEL] = humans[..., H_VEL]

@@ -2,17 +2,19 @@
 reward estimator of SG-D3QN's planner (SPEC sections 2 and 4).
 
 All functions are batched torch code on observations in the environment's layout (the columns of
-:mod:`crowdnav_mz.spaces`, tabled in :mod:`crowdnav_mz.env`): ``(B, 9 + 5n)``, robot at the
-origin, x axis towards the goal. Human states ``(B, n, HUMAN_DIM)`` are the human rows of that
+:mod:`crowdnav_mz.spaces`, tabled in :mod:`crowdnav_mz.env`): ``(B, 9 + 5n)``, or
+``(B, 9 + 5n + 7w)`` with ``w`` wall nodes, robot at the origin, x axis towards the goal. Human states ``(B, n, HUMAN_DIM)`` are the human rows of that
 layout, ``(px, py, vx, vy, r_h + r_robot)``.
 
 Given the current observation ``s`` (frame ``F_t``), a unicycle action and the humans' next
 states expressed in ``F_t``, :meth:`Lookahead.next_observation` builds the next observation
 exactly as the environment would (frame ``F_{t+1}``: origin at the robot's new position, x axis
 to the goal); :meth:`Lookahead.estimate_reward` scores the step with the environment's reward,
-from the closest approach under linear relative motion (:func:`closest_approach`). With the
-humans' true next states both are exact (tested against the environment); in planning the
-humans come from the state predictor.
+from the closest approach under linear relative motion (:func:`closest_approach`), and with
+wall nodes a collision when the robot's path over the step comes within its radius of a node's
+edge (:func:`segment_distance`). With the humans' true next states both are exact (tested
+against the environment; wall nodes while the nearest edges stay the same); in planning the
+humans come from the state predictor, and the walls stay where they are.
 """
 
 from __future__ import annotations
@@ -22,11 +24,12 @@ import math
 import torch
 from torch import Tensor
 
-from crowdnav_mz.agents.networks import split_obs
+from crowdnav_mz.agents.networks import split_walls
 from crowdnav_mz.scenario import RewardSpec
 from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY,
                                 HUMAN_DIM, R_GOAL_DIST, R_GOAL_HEADING, R_HEADING, R_POS,
-                                R_RADIUS, R_V_PREF, R_VX, R_VY, ROBOT_DIM, unicycle_actions)
+                                R_RADIUS, R_V_PREF, R_VX, R_VY, ROBOT_DIM, W_AHEAD, W_BACK, W_DIR,
+                                W_DX, W_DY, W_MASK, W_POS, W_PX, W_PY, WALL_DIM, unicycle_actions)
 
 
 def _wrap(a: Tensor) -> Tensor:
@@ -58,13 +61,55 @@ def closest_approach(d0: Tensor, d1: Tensor) -> Tensor:
     return torch.sqrt((closest * closest).sum(-1))
 
 
+def _cross(u: Tensor, v: Tensor) -> Tensor:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def point_segment_distance(q: Tensor, a: Tensor, b: Tensor) -> Tensor:
+    """Distance ``(...)`` from points ``q`` to segments ``a``–``b`` (``(..., 2)``; a segment of
+    length 0 is its point)."""
+    ab = b - a
+    len2 = (ab * ab).sum(-1)
+    t = torch.where(len2 > 0, ((q - a) * ab).sum(-1) / len2.clamp_min(1e-12),
+                    torch.zeros_like(len2)).clamp(0.0, 1.0)
+    d = q - (a + t[..., None] * ab)
+    return torch.sqrt((d * d).sum(-1))
+
+
+def segment_distance(p0: Tensor, p1: Tensor, a: Tensor, b: Tensor) -> Tensor:
+    """Distance ``(...)`` between segments ``p0``–``p1`` and ``a``–``b`` (``(..., 2)``): 0 where
+    they cross, else the least of the four endpoint-to-segment distances."""
+    d = torch.minimum(torch.minimum(point_segment_distance(p0, a, b), point_segment_distance(p1, a, b)),
+                      torch.minimum(point_segment_distance(a, p0, p1), point_segment_distance(b, p0, p1)))
+    e, f = p1 - p0, b - a
+    crosses = ((_cross(e, a - p0) * _cross(e, b - p0)) < 0) & ((_cross(f, p0 - a) * _cross(f, p1 - a)) < 0)
+    return torch.where(crosses, torch.zeros_like(d), d)
+
+
+def wall_segments(walls: Tensor) -> tuple[Tensor, Tensor]:
+    """The two ends ``(..., 2)`` of wall nodes ``walls`` ``(..., WALL_DIM)``: the closest point
+    minus ``W_BACK`` and plus ``W_AHEAD`` times the edge's direction."""
+    c, d = walls[..., W_POS], walls[..., W_DIR]
+    return c - walls[..., W_BACK, None] * d, c + walls[..., W_AHEAD, None] * d
+
+
 class Lookahead:
-    """Kinematics and reward model of one scenario: ``Lookahead(time_step_s, scenario.reward)``."""
+    """Kinematics and reward model of one scenario: ``Lookahead(time_step_s, scenario.reward,
+    scenario.robot.wall_nodes)``.
+
+    With wall nodes, :meth:`next_observation` moves each node into the next frame exactly (a
+    node is its whole segment: the closest point to the robot's new position on it, turned so the
+    robot is on its left), keeping the nodes and their order (the environment picks the nearest
+    edges again each step, so a node may differ from the environment's when the nearest edges
+    change); :meth:`estimate_reward` charges a collision when the robot's path over the step comes
+    within its radius of a node's segment, the environment's swept-circle test
+    (:meth:`crowdnav_mz.world.World.obstacle_contact_during_step`) on the edges it sees."""
 
     def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S,
-                 weights: RewardSpec = RewardSpec()) -> None:
+                 weights: RewardSpec = RewardSpec(), wall_nodes: int = 0) -> None:
         self.dt = float(time_step_s)
         self.w = weights
+        self.wall_nodes = int(wall_nodes)
         rot, speed = unicycle_actions(1.0)   # speeds scale with the observation's v_pref
         self.rotation = torch.tensor(rot, dtype=torch.float32)
         self.speed_fraction = torch.tensor(speed, dtype=torch.float32)
@@ -93,16 +138,41 @@ class Lookahead:
         out[:, R_GOAL_HEADING] = 0.0
         out[:, R_V_PREF] = obs[:, R_V_PREF]
         out[:, R_HEADING] = _wrap(heading - phi)
-        if humans_next.shape[1]:
-            c, s = c[:, None], s[:, None]
+        c, s = c[:, None], s[:, None]
+        n = humans_next.shape[1]
+        if n:
             rx = humans_next[..., H_PX] - p[:, None, 0]
             ry = humans_next[..., H_PY] - p[:, None, 1]
             vx, vy = humans_next[..., H_VX], humans_next[..., H_VY]
             h = _human_rows({H_PX: rx * c + ry * s, H_PY: -rx * s + ry * c,
                              H_VX: vx * c + vy * s, H_VY: -vx * s + vy * c,
                              H_RADIUS_SUM: humans_next[..., H_RADIUS_SUM]})
-            out[:, ROBOT_DIM:] = h.reshape(obs.shape[0], -1)
+            out[:, ROBOT_DIM:ROBOT_DIM + HUMAN_DIM * n] = h.reshape(obs.shape[0], -1)
+        if self.wall_nodes:
+            walls = split_walls(obs, self.wall_nodes)[2]
+            out[:, ROBOT_DIM + HUMAN_DIM * n:] = self._move_walls(walls, p, c, s).reshape(obs.shape[0], -1)
         return out
+
+    @staticmethod
+    def _move_walls(walls: Tensor, p: Tensor, c: Tensor, s: Tensor) -> Tensor:
+        """Wall nodes ``(B, w, WALL_DIM)`` of the current frame seen from the robot's new
+        position ``p`` ``(B, 2)``, in the next frame (rotation ``cos, sin`` ``(B, 1)``)."""
+        q = walls[..., W_POS]
+        d = walls[..., W_DIR]
+        back, ahead = walls[..., W_BACK], walls[..., W_AHEAD]
+        rel = p[:, None, :] - q
+        t = torch.minimum(torch.maximum((rel * d).sum(-1), -back), ahead)
+        q = q + t[..., None] * d
+        back, ahead = back + t, ahead - t
+        flip = _cross(d, p[:, None, :] - q) < 0                 # the robot passed to the other side
+        d = torch.where(flip[..., None], -d, d)
+        back, ahead = torch.where(flip, ahead, back), torch.where(flip, back, ahead)
+        rx, ry = q[..., 0] - p[:, None, 0], q[..., 1] - p[:, None, 1]
+        dx, dy = d[..., 0], d[..., 1]
+        mask = walls[..., W_MASK]
+        columns = {W_PX: rx * c + ry * s, W_PY: -rx * s + ry * c, W_DX: dx * c + dy * s,
+                   W_DY: -dx * s + dy * c, W_BACK: back, W_AHEAD: ahead, W_MASK: mask}
+        return torch.stack([columns[k] for k in range(WALL_DIM)], -1) * mask[..., None]
 
     def previous_frame_humans(self, obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
         """Invert the frame change: the humans of ``next_obs`` expressed in ``obs``'s frame
@@ -110,7 +180,7 @@ class Lookahead:
         _, _, p = self.displacement(obs, action)
         phi = torch.atan2(-p[:, 1], obs[:, R_GOAL_DIST] - p[:, 0])
         c, s = torch.cos(phi)[:, None], torch.sin(phi)[:, None]
-        _, h = split_obs(next_obs)
+        h = split_walls(next_obs, self.wall_nodes)[1]
         x, y, vx, vy = h[..., H_PX], h[..., H_PY], h[..., H_VX], h[..., H_VY]
         return _human_rows({H_PX: x * c - y * s + p[:, None, 0],
                             H_PY: x * s + y * c + p[:, None, 1],
@@ -126,7 +196,7 @@ class Lookahead:
         dg_before = obs[:, R_GOAL_DIST]
         dg_after = torch.sqrt((obs[:, R_GOAL_DIST] - p[:, 0]) ** 2 + p[:, 1] ** 2)
         b = obs.shape[0]
-        _, humans = split_obs(obs)
+        _, humans, walls = split_walls(obs, self.wall_nodes)
         if humans.shape[1]:
             d0 = humans[..., H_POS]                               # relative position at t
             d1 = humans_next[..., H_POS] - p[:, None, :]          # at t + dt
@@ -136,6 +206,11 @@ class Lookahead:
         else:
             collision = torch.zeros(b, dtype=torch.bool)
             discomfort = torch.zeros(b)
+        if self.wall_nodes:
+            a, e = wall_segments(walls)
+            start = torch.zeros_like(p)[:, None, :].expand_as(a)
+            near = segment_distance(start, p[:, None, :].expand_as(a), a, e) < obs[:, None, R_RADIUS]
+            collision = collision | (near & (walls[..., W_MASK] > 0.5)).any(-1)
         success = (dg_after < obs[:, R_RADIUS]) & ~collision
         terminal = torch.where(collision, torch.full_like(dg_after, w.collision),
                                torch.where(success, torch.full_like(dg_after, w.success),

@@ -1,6 +1,7 @@
 """Decision latency of the planning robot: one observation in, one action out (batch of one).
 
-Rerun: ``python benchmarks/decision_latency.py [--checkpoint runs/x/best.pt] [--repeats 2000]``
+Rerun: ``python benchmarks/decision_latency.py [--checkpoint runs/x/best.pt] [--repeats 2000]``,
+``python benchmarks/decision_latency.py --walls`` for the cost of wall nodes.
 
 Prints a JSON list, one record per (model, number of humans): the median and 90th-percentile
 wall time of ``D3QNRobot.act(obs)`` — the state predictor, the look-ahead of all 81 actions, the
@@ -16,6 +17,11 @@ torch, and two Q-network calls per decision (current state, then the 10 look-ahe
 ``ratio`` is reference-style over ours (compiled). For scale (from the issue, this kind of machine): the
 public Hyp2Nav code needs 12.4 ms per decision at 10 humans (10.1 at 5, 16.4 at 20); the paper
 reports 30.6 ms (Hyp²Nav) and 13.4 ms (SafeCrowdNav) on its hardware.
+
+``--walls``: at 10 humans, each model on the open floor (``complex``) and its obstacle-aware
+twin (the same model with ``wall_nodes``, default 6) on ``complex`` with the pillars of
+:data:`PILLARS` (every observation then holds real wall nodes), timed alternately in one run;
+``walls_over_open`` is the ratio of the medians, compiled (``eager_walls_over_open``: eager).
 """
 
 from __future__ import annotations
@@ -36,14 +42,17 @@ from crowdnav_mz.agents.networks import ModelConfig
 from crowdnav_mz.wrappers import RobotEnv
 
 CROWDS = [(5, "simple"), (10, "complex"), (20, "generalization")]
+PILLARS = [[[x - 0.4, y - 0.4], [x + 0.4, y - 0.4], [x + 0.4, y + 0.4], [x - 0.4, y + 0.4]]
+           for x, y in ((-1.5, -1.5), (1.5, -1.5), (0.0, 0.0), (-1.5, 1.5), (1.5, 1.5), (0.0, 3.0))]
+"""Square pillars (0.8 m) on ``complex`` for the ``--walls`` timing."""
 MODELS = {"hyp2nav-E2": ModelConfig("hyp2nav", 2, "hyper"),
           "hyp2nav-E128": ModelConfig("hyp2nav", 128, "hyper"),
           "sgd3qn-icm": ModelConfig("sgd3qn", None, "icm")}
 
 
-def observations(scenario: str, count: int, seed: int = 0) -> list[np.ndarray]:
+def observations(scenario: str, count: int, seed: int = 0, **overrides) -> list[np.ndarray]:
     """Observations from ORCA-crowd episodes with a robot driving straight at its goal."""
-    env = RobotEnv(scenario, split="test")
+    env = RobotEnv(scenario, split="test", **overrides)
     out: list[np.ndarray] = []
     obs, _ = env.reset(seed=seed)
     while len(out) < count:
@@ -79,14 +88,61 @@ def timeit(fn, inputs, repeats: int) -> list[float]:
     return times
 
 
+def walls_main(a: argparse.Namespace) -> list[dict]:
+    """The ``--walls`` records: open floor against wall nodes at 10 humans, per model."""
+    overrides = {"obstacles": [{"vertices": v} for v in PILLARS], "robot__wall_nodes": a.wall_nodes}
+    scenes = {"open": observations("complex", 200),
+              "walls": observations("complex", 200, **overrides)}
+    walls_seen = float(np.mean([o[-7 * a.wall_nodes:][6::7].sum() for o in scenes["walls"]]))
+    records = []
+    for name, c in MODELS.items():
+        learners = {}
+        for scene, w in (("open", 0), ("walls", a.wall_nodes)):
+            cfg = ModelConfig(**{**c.to_dict(), "wall_nodes": w})
+            torch.manual_seed(0)
+            eager = D3QNLearner(cfg)
+            torch.manual_seed(0)
+            compiled = D3QNLearner(cfg)
+            compiled.compile()
+            learners[scene] = (D3QNRobot(eager, name), D3QNRobot(compiled, name))
+        for _, fast in learners.values():
+            fast.act(scenes["open" if fast.learner.model_config.wall_nodes == 0 else "walls"][0])
+        times = {(scene, kind): [] for scene in learners for kind in ("eager", "compiled")}
+        for _ in range(4):                          # alternate, so both see the same machine load
+            for scene, (eager, fast) in learners.items():
+                times[scene, "eager"] += timeit(eager.act, scenes[scene], a.repeats // 8)
+                times[scene, "compiled"] += timeit(fast.act, scenes[scene], a.repeats // 4)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        rec = {"benchmark": "decision_latency_walls", "model": name, "humans": 10,
+               "wall_nodes": a.wall_nodes, "mean_wall_nodes_seen": walls_seen,
+               "open_median_ms": 1e3 * med["open", "compiled"],
+               "walls_median_ms": 1e3 * med["walls", "compiled"],
+               "walls_over_open": med["walls", "compiled"] / med["open", "compiled"],
+               "eager_open_median_ms": 1e3 * med["open", "eager"],
+               "eager_walls_median_ms": 1e3 * med["walls", "eager"],
+               "eager_walls_over_open": med["walls", "eager"] / med["open", "eager"],
+               "threads": a.threads, "machine": platform.processor() or platform.machine()}
+        records.append(rec)
+        print(json.dumps(rec), flush=True)
+    return records
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", default=None, help="time this trained robot (default: fresh models)")
     p.add_argument("--repeats", type=int, default=2000)
     p.add_argument("--threads", type=int, default=1, help="torch threads (evaluate's default)")
+    p.add_argument("--walls", action="store_true", help="open floor against wall nodes at 10 humans")
+    p.add_argument("--wall-nodes", type=int, default=6, help="wall nodes of --walls")
     p.add_argument("--out", default=None)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
+    if a.walls:
+        records = walls_main(a)
+        if a.out:
+            with open(a.out, "w") as f:
+                json.dump(records, f, indent=1)
+        return
     # (eager, compiled) pairs of the same weights
     if a.checkpoint:
         robot = load_robot(a.checkpoint)

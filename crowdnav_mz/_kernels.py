@@ -16,7 +16,8 @@ import numpy as np
 from crowdnav_mz.spaces import (GX, GY, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY, HUMAN_DIM, N_DX,
                                 N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX,
                                 PY, R_GOAL_DIST, R_GOAL_HEADING, R_HEADING, R_PX, R_PY, R_RADIUS,
-                                R_V_PREF, R_VX, R_VY, RADIUS, ROBOT_DIM, SELF_DIM, V_PREF, VX, VY)
+                                R_V_PREF, R_VX, R_VY, RADIUS, ROBOT_DIM, SELF_DIM, V_PREF, VX, VY,
+                                W_AHEAD, W_BACK, W_DX, W_DY, W_MASK, W_PX, W_PY, WALL_DIM)
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
 
@@ -237,6 +238,62 @@ def wall_gaps(pos, radius, walls, closed, out):
     (:func:`signed_wall_distance` minus the radius: negative when it overlaps one)."""
     for i in range(pos.shape[0]):
         out[i] = signed_wall_distance(pos[i, 0], pos[i, 1], walls, closed) - radius[i]
+
+
+@_jit
+def robot_wall_nodes(px, py, rot, walls, outward, range_m, out, dist):
+    """Fill the robot observation's wall nodes ``out`` ``(w, WALL_DIM)`` (zeroed first) for a
+    robot at ``(px, py)`` whose frame's x axis is at angle ``rot``: the nearest ``w`` edges of
+    ``walls`` ``(k, 4)`` whose closest point is within ``range_m``, nearest first (ties: the
+    lower edge index). ``outward`` ``(k, 2)``: each polygon edge's outward unit normal (zeros for a
+    two-sided wall); a polygon edge counts only when the robot is strictly on its outer side.
+    ``dist`` ``(k,)`` is scratch space. Columns: :mod:`crowdnav_mz.spaces` (``W_*``)."""
+    w = out.shape[0]
+    k = walls.shape[0]
+    for i in range(w):
+        for j in range(WALL_DIM):
+            out[i, j] = 0.0
+    if w == 0:
+        return
+    c = math.cos(rot)
+    s = math.sin(rot)
+    for e in range(k):
+        ax, ay = walls[e, 0], walls[e, 1]
+        ex, ey = walls[e, 2] - ax, walls[e, 3] - ay
+        len2 = ex * ex + ey * ey
+        t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / len2))
+        qx, qy = ax + t * ex, ay + t * ey
+        d = math.hypot(px - qx, py - qy)
+        nx, ny = outward[e, 0], outward[e, 1]
+        if (nx != 0.0 or ny != 0.0) and (px - qx) * nx + (py - qy) * ny <= 0.0:
+            d = np.inf                              # a polygon edge facing away from the robot
+        dist[e] = d if d <= range_m else np.inf
+    for i in range(w):
+        best = -1
+        for e in range(k):
+            if dist[e] < np.inf and (best < 0 or dist[e] < dist[best]):
+                best = e
+        if best < 0:
+            return
+        ax, ay = walls[best, 0], walls[best, 1]
+        ex, ey = walls[best, 2] - ax, walls[best, 3] - ay
+        length = math.sqrt(ex * ex + ey * ey)
+        ux, uy = ex / length, ey / length
+        t = min(length, max(0.0, (px - ax) * ux + (py - ay) * uy))
+        qx, qy = ax + t * ux, ay + t * uy
+        back, ahead = t, length - t
+        if ux * (py - qy) - uy * (px - qx) < 0.0:   # turn the edge so the robot is on its left
+            ux, uy = -ux, -uy
+            back, ahead = ahead, back
+        rx, ry = qx - px, qy - py
+        out[i, W_PX] = rx * c + ry * s
+        out[i, W_PY] = -rx * s + ry * c
+        out[i, W_DX] = ux * c + uy * s
+        out[i, W_DY] = -ux * s + uy * c
+        out[i, W_BACK] = back
+        out[i, W_AHEAD] = ahead
+        out[i, W_MASK] = 1.0
+        dist[best] = np.inf
 
 
 SPAWN_CIRCLE, SPAWN_SQUARE, SPAWN_STATIC = 0, 1, 2

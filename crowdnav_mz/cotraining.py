@@ -190,7 +190,7 @@ def train(o: Options) -> dict[str, Any]:
         hidden = net.hidden
         fresh_critic = not has_critic
         optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
-        buffer = ReplayBuffer(tc.buffer_size, robot_obs_dim(robot_scenario.n_humans))
+        buffer = ReplayBuffer(tc.buffer_size, robot_obs_dim(robot_scenario.n_humans, robot_scenario.robot.wall_nodes))
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xC07]))
         robot_episodes = crowd_updates = agent_steps = 0
         st = run.load()

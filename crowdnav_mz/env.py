@@ -58,6 +58,23 @@ column          name                  meaning
 9 + 5i + 4      H_RADIUS_SUM          human ``i``: its radius + the robot's radius
 ==============  ====================  ==========================================================
 
+In a scenario with wall nodes (``robot.wall_nodes`` = ``w``: by default 6 when the scenario has
+obstacles, 0 on an open floor, whose observation is exactly the table above) the observation is
+``Box(−inf, inf, (9 + 5n + 7w,), float32)``: after the humans, ``w`` wall nodes, the nearest
+obstacle edges whose closest point is within ``robot.wall_range_m`` (default 4 m), nearest
+first, padding nodes all zeros (a polygon edge counts only seen from its outer side). With
+``o = 9 + 5n + 7k`` for node ``k``:
+
+==============  ====================  ==========================================================
+column          name                  meaning
+==============  ====================  ==========================================================
+o + 0, 1        W_PX, W_PY            the edge's closest point to the robot (rotated)
+o + 2, 3        W_DX, W_DY            the edge's unit direction (rotated), the robot on its left
+o + 4           W_BACK                the edge's length behind that point (along −direction)
+o + 5           W_AHEAD               the edge's length ahead of that point (along +direction)
+o + 6           W_MASK                1.0 for an edge, 0.0 for a padding node
+==============  ====================  ==========================================================
+
 ``human_k``: ``Box(−inf, inf, (8 + 7n,), float32)`` in the world frame (the layout every crowd
 model reads, :mod:`crowdnav_mz.policies.base`): own state, then ``n`` neighbour slots (the other
 humans and, when visible, the robot) sorted by centre distance, nearest first; padding slots are
@@ -158,7 +175,11 @@ Version History
     behaviour): the robot leaves at its termination and the humans walk on to the time limit;
   - every observation column, width and action count is named in :mod:`crowdnav_mz.spaces`
     (the tables above give the names); ``CrowdSpec`` lives there, importable from
-    :mod:`crowdnav_mz.policies` as before.
+    :mod:`crowdnav_mz.policies` as before;
+  - wall nodes: in scenarios with obstacles the robot's observation ends with
+    ``robot.wall_nodes`` wall nodes (6 by default; ``robot__wall_nodes=0`` gives the earlier
+    ``9 + 5n`` observation); :attr:`~CrowdNavParallelEnv.wall_nodes` says how many. Open
+    floors are unchanged.
 """
 
 from __future__ import annotations
@@ -173,8 +194,8 @@ from pettingzoo import ParallelEnv
 
 from crowdnav_mz import _kernels as _k
 from crowdnav_mz.scenario import Scenario, draw_new_goal, load_scenario, spawn_humans
-from crowdnav_mz.spaces import (HUMAN_DIM, N_ACTIONS, N_ROTATIONS, N_SPEEDS, ROBOT_DIM, CrowdSpec,
-                                holonomic_actions, human_obs_dim, robot_obs_dim,
+from crowdnav_mz.spaces import (HUMAN_DIM, N_ACTIONS, N_ROTATIONS, N_SPEEDS, ROBOT_DIM, WALL_DIM,
+                                CrowdSpec, holonomic_actions, human_obs_dim, robot_obs_dim,
                                 unicycle_actions)
 from crowdnav_mz.world import World
 
@@ -238,7 +259,10 @@ class CrowdNavParallelEnv(ParallelEnv):
             table = unicycle_actions if self.kinematics == "unicycle" else holonomic_actions
             self._action_angle, self._action_speed = table(self.robot_v_pref)
             robot_action = spaces.Discrete(N_ACTIONS)
-        self.robot_obs_dim = robot_obs_dim(n)
+        self.wall_nodes = s.robot.wall_nodes
+        """Wall nodes in the robot's observation (``robot.wall_nodes``; 0 on open floors)."""
+        self.robot_obs_dim = robot_obs_dim(n, self.wall_nodes)
+        self._wall_scratch = np.empty(len(self.world.walls))
         self.human_obs_dim = human_obs_dim(n)
         self._observation_spaces = {ROBOT: spaces.Box(-np.inf, np.inf, (self.robot_obs_dim,), np.float32)}
         self._action_spaces = {ROBOT: robot_action}
@@ -539,6 +563,12 @@ class CrowdNavParallelEnv(ParallelEnv):
         _k.observe(w.position, w.velocity, w.radius, float(w.heading[0]), self.robot_goal,
                    self.human_goals, self.human_v_pref, self.robot_v_pref, self.robot_visible,
                    robot, humans)
+        if self.wall_nodes:
+            origin, rot = self.robot_frame()
+            nodes = np.zeros((self.wall_nodes, WALL_DIM))
+            _k.robot_wall_nodes(float(origin[0]), float(origin[1]), rot, w.walls, w.wall_outward,
+                                self.scenario.robot.wall_range_m, nodes, self._wall_scratch)
+            robot[robot_obs_dim(self.n_humans):] = nodes.ravel()
         self.human_obs_array = humans
         out = {ROBOT: robot}
         out.update(zip(self.human_agents, humans))

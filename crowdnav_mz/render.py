@@ -4,7 +4,9 @@
 Each frame shows the robot (gold, with its heading), its goal (red star), the humans coloured by
 the robot's attention to them *relative to its attention to itself* (grey: none; red: as much as
 it pays itself, or more) — the robot's row of the first graph-attention layer — their last
-positions as fading trails, the walls, and in a panel the hyperbolic radius of the robot's
+positions as fading trails, the walls, the obstacle edges a robot with wall nodes sees (a
+diamond at each edge's closest point, joined to the robot, in the same colours of its attention
+to that node), and in a panel the hyperbolic radius of the robot's
 embedding (:mod:`crowdnav_mz.analyze`) over the whole episode with the current step marked: the
 paper's first figure, for any episode. The episode is a test-split episode (``--seed``), crowd
 ``--humans`` (default: the scenario's).
@@ -56,9 +58,11 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
     try:
         while True:
             radius, att = radius_and_attention(q, obs)
+            n = env.env.n_humans
             steps.append({"positions": w.position.copy(), "heading": float(w.heading[0]),
-                          "human_goals": env.env.human_goals.copy(), "attention": att,
-                          "radius": radius, "time_s": env.env.time_s})
+                          "human_goals": env.env.human_goals.copy(), "attention": att[:1 + n],
+                          "radius": radius, "time_s": env.env.time_s,
+                          **_seen_walls(env.env, obs, att)})
             if event != "running":
                 break
             obs, _, term, trunc, info = env.step(robot.act(obs))
@@ -69,6 +73,23 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
     return {"steps": steps, "event": event, "radii": w.radius.copy(),
             "robot_goal": env.env.robot_goal.copy(), "obstacles": list(w.obstacles),
             "scenario": env.scenario, "hyperbolic": hyperbolic}
+
+
+def _seen_walls(env: Any, obs: np.ndarray, att: np.ndarray) -> dict[str, np.ndarray]:
+    """The world points of the robot's valid wall nodes and its attention to them relative to
+    itself (empty without wall nodes)."""
+    from crowdnav_mz.spaces import W_MASK, W_POS, WALL_DIM, robot_obs_dim
+
+    if not env.wall_nodes:
+        return {"wall_points": np.zeros((0, 2)), "wall_attention": np.zeros(0)}
+    nodes = obs[robot_obs_dim(env.n_humans):].reshape(env.wall_nodes, WALL_DIM)
+    valid = nodes[:, W_MASK] > 0.5
+    origin, angle = env.robot_frame()
+    c, s = np.cos(angle), np.sin(angle)
+    p = nodes[valid][:, W_POS].astype(np.float64)
+    world = origin + np.stack([p[:, 0] * c - p[:, 1] * s, p[:, 0] * s + p[:, 1] * c], 1)
+    rel = att[1 + env.n_humans:][valid] / max(float(att[0]), 1e-12)
+    return {"wall_points": world, "wall_attention": rel}
 
 
 def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
@@ -93,7 +114,10 @@ def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
             text=(f"{ep['scenario'].name}  {label}  t = {s['time_s']:.2f} s",
                   f"self-attention {s['attention'][0]:.2f}" + (f"   {ep['event']}" if last else "")),
             inset={"values": radius, "current": k,
-                   "label": "hyperbolic radius" if ep["hyperbolic"] else "embedding norm"}))
+                   "label": "hyperbolic radius" if ep["hyperbolic"] else "embedding norm"},
+            wall_points=s.get("wall_points"),
+            wall_colors=(LOW + np.clip(s["wall_attention"], 0, 1)[:, None] * (HIGH - LOW)
+                         if "wall_attention" in s else None)))
     return out
 
 

@@ -48,6 +48,7 @@ GOAL_COLOR = (220, 20, 20)
 """Colour of the robot's goal star."""
 OBSTACLE_FILL = (150, 150, 150)
 OBSTACLE_OUTLINE = (70, 70, 70)
+WALL_NODE_COLOR = (150, 20, 20)
 TEXT_COLOR = (0, 0, 0)
 
 HUMAN_PALETTE: tuple[tuple[int, int, int], ...] = (
@@ -214,7 +215,8 @@ def draw_frame(*, positions: Any, radii: Any, robot_index: int | None = 0,
                robot_heading: float | None = None, robot_goal: Any = None, human_goals: Any = None,
                trails: Any = None, colors: Any = None, obstacles: Sequence[Any] = (),
                extent_m: Any = None, size_px: Any = DEFAULT_SIZE_PX, text: Sequence[str] | str = (),
-               inset: Mapping[str, Any] | None = None) -> np.ndarray:
+               inset: Mapping[str, Any] | None = None, wall_points: Any = None,
+               wall_colors: Any = None) -> np.ndarray:
     """Draw one frame of the crowd world and return it as a ``uint8`` array ``(H, W, 3)``.
 
     Parameters (world units are metres, angles radians)
@@ -241,6 +243,9 @@ def draw_frame(*, positions: Any, radii: Any, robot_index: int | None = 0,
     inset : ``{"values": 1-D array, "current": int, "label": str}`` -- a small line plot in a
         bottom-right panel with the ``current`` step marked; ``current`` and ``label`` are
         optional. Non-finite values are left out of the curve.
+    wall_points : ``(k, 2)`` points on the obstacles the robot sees (its wall nodes' closest
+        points), drawn as diamonds joined to the robot by a thin line.
+    wall_colors : ``(k, 3)`` RGB floats in ``[0, 1]`` for them (default dark red).
 
     Raises ``ValueError`` naming the offending argument on bad shapes or values.
     """
@@ -275,6 +280,13 @@ def draw_frame(*, positions: Any, radii: Any, robot_index: int | None = 0,
     cols = None if colors is None else _shaped("colors", colors, (n, 3), f"({n}, 3)")
     if cols is not None and (np.any(cols < 0.0) or np.any(cols > 1.0)):
         raise ValueError("colors must be RGB floats in [0, 1]")
+
+    wpts = (np.zeros((0, 2)) if wall_points is None
+            else _shaped("wall_points", wall_points, (None, 2), "(k, 2)"))
+    wcols = (np.tile(np.array(WALL_NODE_COLOR, float) / 255, (len(wpts), 1)) if wall_colors is None
+             else _shaped("wall_colors", wall_colors, (len(wpts), 3), f"({len(wpts)}, 3)"))
+    if np.any(wcols < 0.0) or np.any(wcols > 1.0):
+        raise ValueError("wall_colors must be RGB floats in [0, 1]")
 
     if obstacles is None:
         obstacles = ()
@@ -378,6 +390,18 @@ def draw_frame(*, positions: Any, radii: Any, robot_index: int | None = 0,
         gx, gy = tf.points(goal)
         r_out = max(6.0, 0.25 * s)
         d.polygon(_star(gx, gy, r_out, 0.45 * r_out), fill=GOAL_COLOR, outline=(120, 0, 0))
+
+    # the robot's wall nodes: a line from the robot and a diamond at each seen point
+    if len(wpts):
+        wp = tf.points(wpts)
+        rx, ry = tf.points(pos[robot_index]) if robot_index is not None else (None, None)
+        dr = max(3.0, 0.12 * s)
+        for (x, y), c in zip(wp.tolist(), wcols.tolist()):
+            rgb = tuple(int(round(v * 255)) for v in c)
+            if rx is not None:
+                d.line([(rx, ry), (x, y)], fill=_blend(rgb, BACKGROUND_COLOR, 0.5), width=1)
+            d.polygon([(x, y - dr), (x + dr, y), (x, y + dr), (x - dr, y)], fill=rgb,
+                      outline=OUTLINE_COLOR)
 
     # agents
     pp = tf.points(pos)

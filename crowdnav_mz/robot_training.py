@@ -150,13 +150,16 @@ def _episode_seed(seed: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
 
 
-def _model_config(o: Options):
+def _model_config(o: Options, scenario: Any):
+    """The model of the run: the options' agent, head and curiosity, reading the scenario's
+    wall nodes (``robot.wall_nodes``)."""
     from crowdnav_mz.agents.networks import ModelConfig
 
     e = o.embedding_dim
     if e is None and o.agent == "hyp2nav":
         e = 2
-    return ModelConfig(agent=o.agent, embedding_dim=e, curiosity=o.curiosity, curvature=o.curvature)
+    return ModelConfig(agent=o.agent, embedding_dim=e, curiosity=o.curiosity, curvature=o.curvature,
+                       wall_nodes=scenario.robot.wall_nodes)
 
 
 def _check_options(o: Options) -> None:
@@ -182,6 +185,7 @@ def _upgrade(saved: dict[str, Any], o: Options, train_keys: set[str]) -> None:
         saved["options"].setdefault(k, v)
         if k in train_keys:
             saved["train"].setdefault(k, v)
+    saved["model"].setdefault("wall_nodes", 0)        # runs from before wall nodes
     if saved["options"].get("threads") in (1, 2, 3) and o.threads in (1, 2, 3):
         saved["options"]["threads"] = o.threads
 
@@ -250,7 +254,7 @@ def train(o: Options) -> dict[str, Any]:
     if scenario.robot.kinematics != "unicycle":
         raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {scenario.name!r}"
                          f" has {scenario.robot.kinematics!r} (override with robot__kinematics)")
-    mc = _model_config(o)
+    mc = _model_config(o, scenario)
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
                      lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,

@@ -12,7 +12,11 @@ every episode ends)
 ``heading_rad``, ``kinematics`` (``"unicycle"``: the heading-relative discrete actions;
 ``"holonomic"``: the absolute-heading discrete actions with exponential speeds, both tabled in
 :mod:`crowdnav_mz.spaces`; ``"velocity"``: a continuous velocity in the robot's observation
-frame, as the ORCA robot uses), ``visible`` (do humans see the robot).
+frame, as the ORCA robot uses), ``visible`` (do humans see the robot), ``wall_nodes`` (how
+many obstacle edges the robot's observation holds, :mod:`crowdnav_mz.spaces`; default
+:data:`DEFAULT_WALL_NODES` = 6 when the scenario has obstacles, 0 on an open floor, whose
+observation is then the paper's), ``wall_range_m`` (the range within which an edge is seen,
+default 4 m).
 
 ``[[humans]]`` groups, in order (human indices follow the groups): ``count``, ``spawn``
 (``"circle"``, ``"square"`` or ``"static"``), ``radius_m``, ``v_pref_mps`` and the spawn rule's
@@ -65,7 +69,7 @@ from __future__ import annotations
 import functools
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -108,6 +112,16 @@ class RobotSpec:
     heading_rad: float = math.pi / 2
     kinematics: str = "unicycle"
     visible: bool = False
+    wall_nodes: int | None = None
+    """Wall nodes in the robot's observation (:mod:`crowdnav_mz.spaces`); ``None`` in a file
+    means :data:`DEFAULT_WALL_NODES` with obstacles and 0 without (a loaded scenario always
+    holds the number)."""
+    wall_range_m: float = 4.0
+    """The robot sees an obstacle edge as a wall node when its closest point is this near (m)."""
+
+
+DEFAULT_WALL_NODES = 6
+"""Wall nodes of a scenario with obstacles that states no ``robot.wall_nodes``."""
 
 
 @dataclass(frozen=True)
@@ -546,7 +560,10 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
                       v_pref_mps=r("v_pref_mps", positive=True, bound="speed"),
                       start=r("start", _point), goal=r("goal", _point), heading_rad=r("heading_rad"),
                       kinematics=r("kinematics", _choice, options=KINEMATICS),
-                      visible=r("visible", _boolean))
+                      visible=r("visible", _boolean),
+                      wall_nodes=(None if data.get("robot", {}).get("wall_nodes") is None
+                                  else r("wall_nodes", _integer)),
+                      wall_range_m=r("wall_range_m", positive=True, bound="length"))
 
     groups_raw = data.get("humans", [])
     if not isinstance(groups_raw, list):
@@ -610,6 +627,8 @@ def _parse(data: dict[str, Any], source: str) -> Scenario:
             raise ScenarioError(f"obstacles[{i}].vertices: {problem}")
         obstacles.append(obstacle)
 
+    if robot.wall_nodes is None:
+        robot = replace(robot, wall_nodes=DEFAULT_WALL_NODES if obstacles else 0)
     scenario = Scenario(name=name, description=description, time_step_s=dt, time_limit_s=limit,
                         robot=robot, humans=tuple(groups), crowd=crowd, reward=reward,
                         obstacles=tuple(obstacles), source=source)

@@ -2,7 +2,8 @@
 
 This module imports nothing of the project. It names:
 
-* the robot observation's columns (the rotated joint state of SG-D3QN, ``9 + 5n`` columns);
+* the robot observation's columns (the rotated joint state of SG-D3QN, ``9 + 5n`` columns, then
+  ``7`` per wall node in scenarios with obstacles);
 * the human observation's columns (own state, then neighbour slots, ``8 + 7K`` columns);
 * the robot's discrete action tables and their count;
 * the default time step, and the crowd-model interface (:class:`CrowdSpec`,
@@ -19,7 +20,17 @@ Units: metres, seconds, radians, metres per second; angles in ``[−π, π)`` wh
 Robot observation (float32, robot frame: origin at the robot, x axis towards its goal)
 --------------------------------------------------------------------------------------
 Columns ``0 … ROBOT_DIM − 1`` are the robot's own row (``R_*``); human ``i`` fills columns
-``ROBOT_DIM + HUMAN_DIM·i + H_*``. :func:`robot_obs_dim` gives the width for ``n`` humans.
+``ROBOT_DIM + HUMAN_DIM·i + H_*``; in a scenario with wall nodes (``robot.wall_nodes`` ``w``,
+0 on open floors), wall node ``k`` then fills ``ROBOT_DIM + HUMAN_DIM·n + WALL_DIM·k + W_*``.
+:func:`robot_obs_dim` gives the width for ``n`` humans and ``w`` wall nodes.
+
+A wall node is one obstacle edge near the robot: the edge's closest point to the robot's
+centre, its direction (a unit vector turned so that the robot is on its left) and how far the
+edge extends behind and ahead of that point; from these the whole segment is known, so a
+look-ahead can move the node into the next frame exactly. The nodes are the nearest ``w``
+edges whose closest point is within ``robot.wall_range_m``, nearest first; a polygon's edges
+count only when the robot is on their outer side (the edges facing away are behind the
+others); padding nodes are zeros with ``W_MASK = 0``.
 
 Human observation (float32, world frame)
 ----------------------------------------
@@ -66,17 +77,32 @@ H_POS = slice(H_PX, H_PY + 1)
 H_VEL = slice(H_VX, H_VY + 1)
 
 
-def robot_obs_dim(n_humans: int) -> int:
-    """Width of a robot observation with ``n_humans`` humans: ``ROBOT_DIM + HUMAN_DIM·n``."""
-    return ROBOT_DIM + HUMAN_DIM * n_humans
+W_PX, W_PY = 0, 1  # A wall node: the closest point of an obstacle edge to the robot (m), rotated.
+W_DX, W_DY = 2, 3  # The edge's unit direction, rotated, oriented so the robot is on its left.
+W_BACK = 4  # Length of the edge behind the closest point, along −(W_DX, W_DY) (m).
+W_AHEAD = 5  # Length of the edge ahead of the closest point, along +(W_DX, W_DY) (m).
+W_MASK = 6  # 1.0 when the node holds an edge, 0.0 for a padding node (all its columns 0).
+WALL_DIM = 7  # Columns of one wall node, after the human rows of a robot observation.
+WALL_FEATURES = W_MASK  # The columns the networks read (all but the mask).
+
+W_POS = slice(W_PX, W_PY + 1)
+W_DIR = slice(W_DX, W_DY + 1)
 
 
-def robot_obs_n_humans(width: int) -> int:
-    """The number of humans in a robot observation of ``width`` columns; ``ValueError`` when
-    ``width`` is not ``9 + 5n`` for some ``n >= 0``."""
-    extra = width - ROBOT_DIM
+def robot_obs_dim(n_humans: int, n_walls: int = 0) -> int:
+    """Width of a robot observation with ``n_humans`` humans and ``n_walls`` wall nodes:
+    ``ROBOT_DIM + HUMAN_DIM·n + WALL_DIM·w`` (open floors: ``w = 0``, ``9 + 5n``)."""
+    return ROBOT_DIM + HUMAN_DIM * n_humans + WALL_DIM * n_walls
+
+
+def robot_obs_n_humans(width: int, n_walls: int = 0) -> int:
+    """The number of humans in a robot observation of ``width`` columns with ``n_walls`` wall
+    nodes; ``ValueError`` when ``width`` is not ``9 + 5n + 7·n_walls`` for some ``n >= 0``."""
+    extra = width - ROBOT_DIM - WALL_DIM * n_walls
     if extra < 0 or extra % HUMAN_DIM:
-        raise ValueError(f"a robot observation has {ROBOT_DIM} + {HUMAN_DIM}n entries, got {width}")
+        walls = f" + {WALL_DIM}·{n_walls}" if n_walls else ""
+        raise ValueError(f"a robot observation has {ROBOT_DIM} + {HUMAN_DIM}n{walls} entries,"
+                         f" got {width}")
     return extra // HUMAN_DIM
 
 

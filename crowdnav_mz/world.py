@@ -103,6 +103,9 @@ class World:
                 raise ValueError(f"obstacles[{k}]: {problem}")
         # Every obstacle edge (k, 4) x1, y1, x2, y2 and the polygon it bounds (k,) (0: a wall).
         self.walls, self.wall_polygon = obstacle_edges(self.obstacles)
+        self.wall_outward = _outward_normals(self.obstacles, self.walls, self.wall_polygon)
+        """Each edge's outward unit normal ``(k, 2)`` (a polygon's edges; zeros for a two-sided
+        wall): which side of an edge the robot's wall nodes see it from."""
         self.obstacle_shapes: list[pymunk.Shape] = []
         for x1, y1, x2, y2 in self.walls.tolist():
             shape = pymunk.Segment(self.space.static_body, (x1, y1), (x2, y2), 0.0)
@@ -265,3 +268,20 @@ class World:
                 best = min(best, hit.alpha * max_range_m)
             out.flat[k] = best
         return out
+
+
+def _outward_normals(obstacles: Sequence[np.ndarray], walls: np.ndarray, polygon: np.ndarray
+                     ) -> np.ndarray:
+    """The outward unit normal of every polygon edge of ``walls`` (zeros for the walls): the
+    right-hand normal of each edge of a counter-clockwise polygon, the left-hand one of a
+    clockwise polygon (orientation from the shoelace sum)."""
+    out = np.zeros((len(walls), 2))
+    for e in range(len(walls)):
+        if polygon[e] == 0:
+            continue
+        v = obstacles[polygon[e] - 1]
+        area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        ex, ey = walls[e, 2] - walls[e, 0], walls[e, 3] - walls[e, 1]
+        n = np.array([ey, -ex]) if area2 > 0 else np.array([-ey, ex])
+        out[e] = n / np.hypot(ex, ey)
+    return out
