@@ -207,9 +207,12 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int,
             gaps.append(world.closest_approach_to(0, slice(1, None)))
         cost = _human_costs(np.concatenate(humans), np.array(gaps), _without_robot(without, seed),
                             goals, world.radius[1:], env.env.dt)
+    hit = info.get("collided_with")
     return metrics.EpisodeRecord(seed=seed, event=info["event"], time_s=info["time_s"],
                                  rewards=rewards, min_distances_m=dmins, social=social,
-                                 crowd_cost=cost)
+                                 crowd_cost=cost,
+                                 collided_with=None if hit is None else
+                                 ("obstacle" if hit == "obstacle" else "human"))
 
 
 def _without_robot(env: RobotEnv, seed: int) -> np.ndarray:
@@ -376,6 +379,7 @@ def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes
                                 s.reward.discomfort_dist_m)
     summary.update({"scenario": s.name, "humans": _name(humans or s.crowd.policy),
                     "robot": _name(robot), "robot_visible": s.robot.visible,
+                    "obstacles": len(s.obstacles), "wall_nodes": s.robot.wall_nodes,
                     "first_seed": first_seed, "split": "test",
                     "wall_clock_s": time.perf_counter() - t0})
     if crowd_cost:
@@ -397,6 +401,9 @@ def format_summary(s: dict[str, Any]) -> str:
         f" | {s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
         f"  success        {rate('success')}",
         f"  collision      {rate('collision')}",
+        *([f"    with a human     {rate('collision_human')}",
+           f"    with an obstacle {rate('collision_obstacle')}"]
+          if s.get("obstacles") and "collision_obstacle_rate" in s else []),
         f"  timeout        {rate('timeout')}",
         f"  navigation time {'n/a' if math.isnan(nav) else f'{nav:.2f} s'} (successful episodes)",
         f"  average return {s['average_return']:.3f}",
@@ -447,6 +454,9 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
             f" per crowd (seeds {s0['first_seed']}..{s0['first_seed'] + s0['episodes'] - 1})")
     cols = ["crowd", "success % [95% CI]", "collision %", "timeout %", "nav time s", "avg return",
             "discomfort %", "path m", "min dist m", "pers. space %", "|jerk|", "TTC<1s %"]
+    walls = all(s.get("obstacles") and "collision_obstacle_rate" in s for s in summaries)
+    if walls:
+        cols.insert(3, "of which obstacle %")
     cost = all("crowd_cost" in s for s in summaries)
     if cost:
         cols.append("crowd extra time s [95% CI]")
@@ -458,6 +468,8 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
                      f"{100 * s['collision_rate']:.1f}", f"{100 * s['timeout_rate']:.1f}",
                      "n/a" if math.isnan(nav) else f"{nav:.2f}", f"{s['average_return']:.3f}",
                      f"{100 * s['discomfort_frequency']:.2f}", *_social_cells(s.get("social"))])
+        if walls:
+            rows[-1].insert(3, f"{100 * s['collision_obstacle_rate']:.1f}")
         if cost:
             cc = s["crowd_cost"]
             lo, hi = cc["extra_time_to_goal_ci95"]

@@ -1,6 +1,9 @@
 """Evaluation metrics of SPEC section 6, computed from per-episode records.
 
-* success, collision and timeout rates (they sum to 1), each with a 95 % Wilson interval;
+* success, collision and timeout rates (they sum to 1), each with a 95 % Wilson interval; the
+  collision rate also split into collisions with a human and with an obstacle
+  (``collision_human_rate``, ``collision_obstacle_rate``, when every collision's record says
+  what was hit);
 * navigation time: mean time of the successful episodes;
 * average return: for each episode the mean over its steps ``t`` of
   ``G_t = Σ_k γ̄^k r_{t+k}`` with ``γ̄ = γ^(dt·v_pref)`` (γ = 0.9 per second), then the mean over
@@ -43,6 +46,9 @@ TIMEOUT_PENALTY = -0.25
 EVENTS = ("success", "collision", "timeout")
 PERSONAL_SPACE_M = 0.45
 TTC_ALERT_S = 1.0
+COLLIDED_WITH = ("human", "obstacle")
+"""What a robot's collision was with (:attr:`EpisodeRecord.collided_with`); summaries split the
+collision rate into ``collision_human_rate`` and ``collision_obstacle_rate`` by it."""
 SOCIAL_KEYS = ("path_length_m", "time_to_goal_s", "min_distance_to_human_m",
                "personal_space_frac", "mean_abs_jerk", "min_ttc_s")
 
@@ -61,11 +67,15 @@ class EpisodeRecord:
     crowd_cost: list[dict[str, Any]] | None = None
     """Per human, the robot's cost to it (:func:`crowdnav_mz.evaluation.crowd_cost`), when
     measured."""
+    collided_with: str | None = None
+    """For a collision, what the robot hit: ``"human"`` or ``"obstacle"`` (``None`` otherwise,
+    and in records from before it was kept)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        if d["crowd_cost"] is None:
-            del d["crowd_cost"]
+        for key in ("crowd_cost", "collided_with"):
+            if d[key] is None:
+                del d[key]
         return d
 
 
@@ -170,6 +180,11 @@ def summarize(records: Sequence[EpisodeRecord], gamma_step: float,
         lo, hi = wilson_interval(k, n)
         out[f"{ev}_rate"] = k / n
         out[f"{ev}_ci95"] = [lo, hi]
+    if all(r.collided_with is not None for r in records if r.event == "collision"):
+        for what in COLLIDED_WITH:
+            k = sum(r.collided_with == what for r in records)
+            out[f"collision_{what}_rate"] = k / n
+            out[f"collision_{what}_ci95"] = list(wilson_interval(k, n))
     times = [r.time_s for r in records if r.event == "success"]
     out["navigation_time_s"] = float(np.mean(times)) if times else math.nan
     out["average_return"] = float(np.mean([average_return(r.rewards, r.event, gamma_step)

@@ -283,13 +283,16 @@ def test_a_robot_refuses_observations_with_other_wall_nodes():
     assert 0 <= walls.act(obs[ROBOT]) < 81
 
 
-def test_a_learner_with_walls_trains_on_corridor_transitions():
+@pytest.mark.parametrize("model", [("hyp2nav", 2, "hyper"), ("hyp2nav", 128, "hyper"),
+                                   ("sgd3qn", None, "icm"), ("sgd3qn", None, "none")])
+def test_hyp2nav_and_the_baselines_train_on_corridor_transitions_with_walls(model):
     from crowdnav_mz.agents.d3qn import ReplayBuffer
     from crowdnav_mz.wrappers import RobotEnv
 
     sc = load_scenario("corridor")
     torch.manual_seed(0)
-    learner = D3QNLearner(ModelConfig(wall_nodes=sc.robot.wall_nodes), TrainConfig(batch_size=16),
+    learner = D3QNLearner(ModelConfig(*model, wall_nodes=sc.robot.wall_nodes),
+                          TrainConfig(batch_size=16),
                           time_step_s=sc.time_step_s, reward_weights=sc.reward)
     env = RobotEnv(sc, humans="orca")
     robot = D3QNRobot(learner)
@@ -305,3 +308,41 @@ def test_a_learner_with_walls_trains_on_corridor_transitions():
     for _ in range(3):
         losses = learner.update(buf.sample(rng, 16))
         assert all(math.isfinite(v) for v in losses.values())
+
+
+def test_evaluation_reports_obstacle_collisions_apart_from_human_collisions():
+    """The straight-line robot in the cluttered room runs into furniture: its collisions are
+    split by what it hit, and the split adds up to the collision rate."""
+    from crowdnav_mz.evaluation import evaluate, format_summary, format_table, robot_by_name
+
+    out = evaluate(robot_by_name("linear"), "cluttered", episodes=6, progress=False)
+    s = out["summary"]
+    assert s["collision_obstacle_rate"] > 0
+    assert s["collision_human_rate"] + s["collision_obstacle_rate"] == pytest.approx(s["collision_rate"])
+    hits = [e.get("collided_with") for e in out["episodes"]]
+    assert all((h is not None) == (e["event"] == "collision") for h, e in zip(hits, out["episodes"]))
+    assert set(hits) - {None} <= {"human", "obstacle"}
+    assert "with an obstacle" in format_summary(s)
+    assert "of which obstacle %" in format_table([s])
+    open_floor = evaluate(robot_by_name("linear"), "simple", episodes=2, progress=False)["summary"]
+    assert "with an obstacle" not in format_summary(open_floor)
+
+
+def test_a_render_marks_the_edges_the_robot_sees():
+    from crowdnav_mz.render import frames, record_episode
+    from crowdnav_mz.rendering import draw_frame
+
+    torch.manual_seed(0)
+    robot = D3QNRobot(D3QNLearner(ModelConfig(wall_nodes=6)))
+    ep = record_episode(robot, "doorway", seed=0)
+    first = ep["steps"][0]
+    assert first["wall_points"].shape == (4, 2)          # the door's four facing edges
+    np.testing.assert_allclose(np.abs(first["wall_points"]), [[0.7, 0.1]] * 4, atol=1e-5)
+    assert len(first["attention"]) == 1 + 5 and len(first["wall_attention"]) == 4
+    assert len(frames(ep)) == len(ep["steps"])
+    base = dict(positions=[[0.0, -4.0]], radii=[0.3], robot_index=0)
+    plain = draw_frame(**base)
+    marked = draw_frame(**base, wall_points=[[0.7, -0.1]], wall_colors=[[0.9, 0.1, 0.1]])
+    assert (plain != marked).any()
+    with pytest.raises(ValueError, match="wall_colors"):
+        draw_frame(**base, wall_points=[[0.7, -0.1]], wall_colors=[[0.9, 0.1]])
