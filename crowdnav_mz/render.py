@@ -12,7 +12,8 @@ paper's first figure, for any episode. The episode is a test-split episode (``--
 ``--humans`` (default: the scenario's).
 
 ``.gif`` is written with Pillow; ``.mp4`` needs an ``ffmpeg`` executable on ``PATH`` (frames are
-piped to it; H.264, yuv420p) and says so if there is none.
+piped to it; H.264, yuv420p) and says so if there is none; ``.png`` writes the one frame of step
+``--frame`` (default: the episode's middle step).
 """
 
 from __future__ import annotations
@@ -149,12 +150,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="complex")
     p.add_argument("--humans", default=None, help="crowd model (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="test-split episode seed")
-    p.add_argument("--out", required=True, help="FILE.gif or FILE.mp4")
+    p.add_argument("--out", required=True, help="FILE.gif, FILE.mp4 or FILE.png (one frame)")
+    p.add_argument("--frame", type=int, default=None,
+                   help="the step a .png shows (default: the middle of the episode)")
     p.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4: real time)")
     a = p.parse_args(argv)
     suffix = Path(a.out).suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        p.error(f"--out must end in .gif or .mp4, got {a.out!r}")
+    if suffix not in (".gif", ".mp4", ".png"):
+        p.error(f"--out must end in .gif, .mp4 or .png, got {a.out!r}")
+    if a.frame is not None and (suffix != ".png" or a.frame < 0):
+        p.error("--frame needs --out FILE.png and a step >= 0")
     if a.seed < 0:
         p.error(f"--seed must be >= 0, got {a.seed}")
     if not a.fps > 0:
@@ -166,7 +171,18 @@ def main(argv: list[str] | None = None) -> int:
         robot = load_robot(a.checkpoint, threads=1)
         ep = record_episode(robot, a.scenario, a.humans, a.seed)
         images = frames(ep, f"seed {a.seed}")
-        if suffix == ".gif":
+        if suffix == ".png":
+            k = len(images) // 2 if a.frame is None else a.frame
+            if k >= len(images):
+                raise ValueError(f"--frame {k}: the episode has {len(images)} frames (0 to"
+                                 f" {len(images) - 1})")
+            from PIL import Image
+
+            from crowdnav_mz.files import write_atomically
+
+            write_atomically(a.out, lambda f: Image.fromarray(images[k]).save(f, format="PNG"))
+            images = [images[k]]
+        elif suffix == ".gif":
             write_gif(images, a.out, fps=a.fps)
         else:
             write_mp4(images, a.out, fps=a.fps)

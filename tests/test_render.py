@@ -46,7 +46,7 @@ def test_frames_and_a_written_gif(tmp_path):
 def test_render_errors(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit):
         main(["--checkpoint", "x.pt", "--out", str(tmp_path / "a.avi")])
-    assert ".gif or .mp4" in capsys.readouterr().err
+    assert ".gif, .mp4 or .png" in capsys.readouterr().err
     monkeypatch.setenv("PATH", str(tmp_path))                  # no ffmpeg there
     with pytest.raises(ValueError, match="ffmpeg"):
         write_mp4([np.zeros((4, 4, 3), np.uint8)], tmp_path / "a.mp4")

@@ -346,3 +346,22 @@ def test_a_render_marks_the_edges_the_robot_sees():
     assert (plain != marked).any()
     with pytest.raises(ValueError, match="wall_colors"):
         draw_frame(**base, wall_points=[[0.7, -0.1]], wall_colors=[[0.9, 0.1]])
+
+
+def test_render_writes_one_frame_as_png(tmp_path):
+    from PIL import Image
+
+    from crowdnav_mz.agents.checkpoint import save_checkpoint
+    from crowdnav_mz.render import main
+
+    torch.manual_seed(0)
+    ckpt = tmp_path / "walls.pt"
+    sc = load_scenario("doorway")
+    save_checkpoint(ckpt, D3QNLearner(ModelConfig(wall_nodes=6), time_step_s=sc.time_step_s),
+                    label="walls", scenario={}, episode=0)
+    out = tmp_path / "frame.png"
+    assert main(["--checkpoint", str(ckpt), "--scenario", "doorway", "--out", str(out),
+                 "--frame", "0"]) == 0
+    assert Image.open(out).size == (600, 600)
+    with pytest.raises(SystemExit):
+        main(["--checkpoint", str(ckpt), "--scenario", "doorway", "--out", str(out), "--frame", "999"])
