@@ -23,13 +23,7 @@ import math
 import sys
 from pathlib import Path
 
-
-def _named(items: str) -> list[tuple[str, str]]:
-    out = []
-    for item in items.split(","):
-        label, sep, target = item.strip().partition("=")
-        out.append((label, target) if sep else (label, label))
-    return out
+from robot_crowd_table import _named  # the same label=target lists (benchmarks/ is on the path)
 
 
 def _pct(x) -> str:

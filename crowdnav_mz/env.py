@@ -263,6 +263,7 @@ class CrowdNavParallelEnv(ParallelEnv):
         """Wall nodes in the robot's observation (``robot.wall_nodes``; 0 on open floors)."""
         self.robot_obs_dim = robot_obs_dim(n, self.wall_nodes)
         self._wall_scratch = np.empty(len(self.world.walls))
+        self._wall_nodes = np.zeros((self.wall_nodes, WALL_DIM))
         self.human_obs_dim = human_obs_dim(n)
         self._observation_spaces = {ROBOT: spaces.Box(-np.inf, np.inf, (self.robot_obs_dim,), np.float32)}
         self._action_spaces = {ROBOT: robot_action}
@@ -565,10 +566,10 @@ class CrowdNavParallelEnv(ParallelEnv):
                    robot, humans)
         if self.wall_nodes:
             origin, rot = self.robot_frame()
-            nodes = np.zeros((self.wall_nodes, WALL_DIM))
             _k.robot_wall_nodes(float(origin[0]), float(origin[1]), rot, w.walls, w.wall_outward,
-                                self.scenario.robot.wall_range_m, nodes, self._wall_scratch)
-            robot[robot_obs_dim(self.n_humans):] = nodes.ravel()
+                                self.scenario.robot.wall_range_m, self._wall_nodes,
+                                self._wall_scratch)
+            robot[robot_obs_dim(self.n_humans):] = self._wall_nodes.ravel()
         self.human_obs_array = humans
         out = {ROBOT: robot}
         out.update(zip(self.human_agents, humans))
