@@ -52,6 +52,11 @@ class Options:
     out: str = option("runs/hyp2nav", "output directory (default runs/<scenario>-<agent>-<seed>)",
                       cli_default=None)
     resume: bool = option(False, "continue the run in --out from its last checkpoint")
+    init: str | None = option(
+        None, "start from the networks (Q, state predictor and, where saved, curiosity) of this"
+              " trained robot: a robot checkpoint (.pt) or a shipped robot's name; its model must"
+              " be the run's (agent, E, curiosity, curvature, wall nodes). The target network"
+              " starts as its Q; replay, optimisers and the episode count start fresh")
     validate_every: int = option(500, "episodes between validations")
     val_episodes: int = option(100, "validation episodes")
     checkpoint_every: int = option(100, "episodes between last.pt/resume.pt checkpoints")
@@ -95,7 +100,7 @@ NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile")
 resume may change them."""
 
 LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_fade": None,
-                  "timeouts": "truncate"}
+                  "timeouts": "truncate", "init": None}
 """What runs started before an option existed trained with: the option's value for them."""
 
 
@@ -160,6 +165,27 @@ def _model_config(o: Options, scenario: Any):
         e = 2
     return ModelConfig(agent=o.agent, embedding_dim=e, curiosity=o.curiosity, curvature=o.curvature,
                        wall_nodes=scenario.robot.wall_nodes)
+
+
+def _init_source(o: Options, mc: Any) -> Any:
+    """The learner of robot ``o.init`` (checked before the run starts): ``ValueError`` for a name
+    that is neither a checkpoint nor a shipped robot, and naming both models when its model is
+    not ``mc``."""
+    from crowdnav_mz.agents import shipped
+    from crowdnav_mz.agents.checkpoint import load_robot
+
+    if o.init in shipped.available():
+        source = load_robot(pretrained=o.init).learner
+    elif str(o.init).endswith(".pt"):
+        source = load_robot(checkpoint=o.init).learner
+    else:
+        raise ValueError(f"--init {o.init!r}: give a robot checkpoint (.pt) or a shipped robot"
+                         f" ({', '.join(shipped.available())})")
+    if source.model_config != mc:
+        raise ValueError(f"--init {o.init!r} is a {source.model_config.to_dict()} robot; this run"
+                         f" trains {mc.to_dict()}: give the run the same agent, --embedding-dim,"
+                         " --curiosity, --curvature and scenario wall nodes")
+    return source
 
 
 def _check_options(o: Options) -> None:
@@ -259,6 +285,7 @@ def train(o: Options) -> dict[str, Any]:
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
                      lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
                      intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade)
+    init = _init_source(o, mc) if o.init is not None else None
     run_config = {"options": {k: v for k, v in asdict(o).items() if k not in NOT_RUN_OPTIONS},
                   "model": mc.to_dict(), "train": asdict(tc)}
     with Run(o.out, o.resume, unit="episode", total=o.episodes, made="trained",
@@ -277,6 +304,9 @@ def train(o: Options) -> dict[str, Any]:
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xD3]))
         recent: deque[int] = deque(maxlen=100)
         st = run.load()
+        if st is None and init is not None:
+            learner.load_networks(init.networks_state())
+            learner.update_target()
         if st is not None:
             _upgrade(st["run_config"], o, {f.name for f in fields(TrainConfig)})
             try:

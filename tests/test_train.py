@@ -111,6 +111,29 @@ def test_resume_refuses_changed_options(tmp_path, scenario_file):
         train(_tiny(tmp_path, sc, "run", resume=True, lr=5e-4))
 
 
+def test_init_starts_a_run_from_another_robots_networks(tmp_path, scenario_file):
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "source", episodes=2))
+    source = load_checkpoint(tmp_path / "source" / "last.pt").learner
+    # One episode with a batch larger than it: no gradient step, so the networks are the source's.
+    train(_tiny(tmp_path, sc, "tuned", episodes=1, batch_size=1000,
+                init=str(tmp_path / "source" / "last.pt"), seed=9))
+    tuned = load_checkpoint(tmp_path / "tuned" / "last.pt").learner
+    for part in ("q", "predictor", "curiosity"):
+        a, b = source.networks_state()[part], tuned.networks_state()[part]
+        assert all(torch.equal(a[k], b[k]) for k in a), part
+    fresh = train(_tiny(tmp_path, sc, "fresh", episodes=1, batch_size=1000, seed=9))
+    assert fresh["parameters"] == source.parameter_counts()
+    q = load_checkpoint(tmp_path / "fresh" / "last.pt").learner.q.state_dict()
+    assert not all(torch.equal(q[k], source.q.state_dict()[k]) for k in q)
+    assert json.loads((tmp_path / "tuned" / "config.json").read_text())["options"]["init"].endswith("last.pt")
+    with pytest.raises(ValueError, match="embedding_dim"):
+        train(_tiny(tmp_path, sc, "other_e", embedding_dim=8, init=str(tmp_path / "source" / "last.pt")))
+    assert not (tmp_path / "other_e").exists()
+    with pytest.raises(ValueError, match="shipped robot"):
+        train(_tiny(tmp_path, sc, "bad", init="no-such-robot"))
+
+
 @pytest.mark.parametrize("timeouts", ["truncate", "terminal"])
 def test_timeouts_truncate_or_end_the_stored_episode(tmp_path, scenario_file, timeouts):
     """The replay's done flags: one per collision or success, and with ``timeouts='terminal'``
