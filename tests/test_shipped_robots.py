@@ -14,11 +14,13 @@ EXPECTED = {
     "sgd3qn-icm-complex": ("sgd3qn", None, "icm", "complex", 361_326),
     "hyp2nav-e2-doorway": ("hyp2nav", 2, "hyper", "doorway", 63_076),
     "hyp2nav-e2-cluttered": ("hyp2nav", 2, "hyper", "cluttered", 63_076),
+    "hyp2nav-e2-corridor-room": ("hyp2nav", 2, "hyper", "corridor_room", 63_076),
 }
-WALL_NODES = {"hyp2nav-e2-doorway": 6, "hyp2nav-e2-cluttered": 6}
-MIN_SUCCESS = {"hyp2nav-e2-doorway": 0.8, "hyp2nav-e2-cluttered": 0.8}
+WALL_NODES = {"hyp2nav-e2-doorway": 6, "hyp2nav-e2-cluttered": 6, "hyp2nav-e2-corridor-room": 6}
+MIN_SUCCESS = {"hyp2nav-e2-doorway": 0.8, "hyp2nav-e2-cluttered": 0.8,
+               "hyp2nav-e2-corridor-room": 0.8}
 """Success floors on the 30 test episodes below 0.9: a robot whose 1000-episode rate is near
-0.9 (doorway: 96 %, cluttered: 94 %) would fail 0.9 on another CPU's rounding now and then."""
+0.9 (doorway: 96 %, cluttered: 94 %, corridor_room: 97 %) would fail 0.9 on another CPU's rounding now and then."""
 """The shipped robots that see walls, and their wall nodes (the others read open floors)."""
 SHIPPED = [n for n in EXPECTED if n in pretrained.available()]
 
