@@ -18,7 +18,7 @@ import numpy as np
 
 from crowdnav_mz import cli
 from crowdnav_mz.cli import option
-from crowdnav_mz.runs import Run, check_resume_options
+from crowdnav_mz.runs import RESUME_FILE, Run, check_resume_options
 from crowdnav_mz.spaces import N_ACTIONS
 
 PROG = "python -m crowdnav_mz.train"
@@ -285,7 +285,8 @@ def train(o: Options) -> dict[str, Any]:
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
                      lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
                      intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade)
-    init = _init_source(o, mc) if o.init is not None else None
+    resuming = o.resume and (Path(o.out) / RESUME_FILE).is_file()
+    init = _init_source(o, mc) if o.init is not None and not resuming else None
     run_config = {"options": {k: v for k, v in asdict(o).items() if k not in NOT_RUN_OPTIONS},
                   "model": mc.to_dict(), "train": asdict(tc)}
     with Run(o.out, o.resume, unit="episode", total=o.episodes, made="trained",

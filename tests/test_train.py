@@ -132,6 +132,11 @@ def test_init_starts_a_run_from_another_robots_networks(tmp_path, scenario_file)
     assert not (tmp_path / "other_e").exists()
     with pytest.raises(ValueError, match="shipped robot"):
         train(_tiny(tmp_path, sc, "bad", init="no-such-robot"))
+    # A resumed run has its own networks: it no longer needs the robot it started from.
+    (tmp_path / "source" / "last.pt").unlink()
+    train(_tiny(tmp_path, sc, "tuned", episodes=2, batch_size=1000,
+                init=str(tmp_path / "source" / "last.pt"), seed=9, resume=True))
+    assert load_checkpoint(tmp_path / "tuned" / "last.pt").episode == 2
 
 
 @pytest.mark.parametrize("timeouts", ["truncate", "terminal"])
