@@ -72,12 +72,25 @@ def winnable(env: RobotEnv, seed: int, cell: float) -> float | None:
     reach = np.zeros(X.shape, bool)
     reach[np.unravel_index(np.argmin(np.linalg.norm(P - np.asarray(s.robot.start), axis=-1)),
                            X.shape)] = True
+    origin = np.array([xs[0], ys[0]])
+
+    def humans_clear(q: np.ndarray) -> np.ndarray:
+        """Cells clear of every human at positions ``q``: each disc is tested on its own
+        bounding window of cells only."""
+        clear = np.ones(X.shape, bool)
+        for j, c in enumerate(q):
+            reach_m = r + radii[j]
+            i0 = np.maximum(np.floor((c - reach_m - origin) / cell).astype(int), 0)
+            i1 = np.minimum(np.ceil((c + reach_m - origin) / cell).astype(int) + 1, X.shape)
+            win = (slice(i0[0], i1[0]), slice(i0[1], i1[1]))
+            clear[win] &= np.linalg.norm(P[win] - c, axis=-1) > reach_m
+        return clear
+
+    before = humans_clear(track[0])
     for t in range(1, len(track)):
-        free = static.copy()
-        for q in (track[t - 1], track[t]):
-            for j in range(len(q)):
-                free &= np.linalg.norm(P - q[j], axis=-1) > r + radii[j]
-        reach = ndimage.binary_dilation(reach, disc) & free
+        now = humans_clear(track[t])                    # each step's humans tested once
+        reach = ndimage.binary_dilation(reach, disc) & static & before & now
+        before = now
         if (reach & goal).any():
             return t * s.time_step_s
         if not reach.any():
