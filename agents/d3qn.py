@@ -39,6 +39,16 @@ module and their optimisers, and does one training step on a batch of real trans
   figures), so once the policy has learnt the task the bonus pays the robot for staying near its
   goal rather than ending the episode there. Without the fade the full complex recipe fell from
   99 % validation success (episode 6,000) to 56 % (10,000); with it, it held 95–100 %.
+* **A step penalty** (``step_penalty`` p ≥ 0, default 0; not in the reference): every TD target,
+  real and simulated, is ``r − p + …``. The environment's reward and the evaluation are
+  unchanged; only what the learner is taught differs. Why: with the reference's reward a robot
+  that waits behind a standing human loses nothing but discounting (γ̄ ≈ 0.974 a step), so the Q
+  values of waiting and of going round differ by a few per cent and the greedy planner freezes
+  in ``corridor``; a penalty makes each step spent waiting cost ``p``. The planner's ranking is
+  unaffected by it directly (it shifts every action's ``r̂`` alike).
+* **An ε floor after the fade** (``epsilon_floor``, default 0): with curiosity, training acts
+  ε-greedily with ε = ``epsilon_floor · (1 − intrinsic weight)``, so exploration goes on once
+  the bonus has faded (with the reference's ε = 0 a robot that waits never tries passing again).
 * The **state predictor** is trained on the humans' next states (MSE) with its own Adam.
 * **Two threads** (``parallel``, the trainer's ``--threads 2``): the curiosity module's and the
   predictor's parts of a step (their forward and backward passes and the curiosity features of
@@ -47,8 +57,9 @@ module and their optimisers, and does one training step on a batch of real trans
 
 :class:`D3QNRobot` acts with depth-1, width-10 planning: the 10 actions of highest Q are
 re-scored as ``(r̂ + γ̄ (1 − donê) max_a' Q(ŝ', a') + Q(s, a)) / 2``, ``ŝ'`` and ``r̂`` from the
-state predictor and the reward estimator. The learner's exploration is ε-greedy only without
-curiosity (ε from 0.5 to 0.1 over 4,000 episodes); with curiosity ε = 0.
+state predictor and the reward estimator. The learner's exploration is ε-greedy without
+curiosity (ε from 0.5 to 0.1 over 4,000 episodes); with curiosity ε = 0 unless
+``epsilon_floor`` is set.
 """
 
 from __future__ import annotations
@@ -91,6 +102,8 @@ class TrainConfig:
     centre_intrinsic: bool = True
     intrinsic_cap: float | None = None
     intrinsic_fade: tuple[int, int] | None = (3000, 6000)
+    step_penalty: float = 0.0
+    epsilon_floor: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "batches_per_episode", "buffer_size", "target_update_episodes",
@@ -115,6 +128,11 @@ class TrainConfig:
                 raise ValueError("intrinsic_fade must be None or two episode counts (start, end) with"
                                  f" 0 <= start <= end, got {fade!r}")
             object.__setattr__(self, "intrinsic_fade", (int(fade[0]), int(fade[1])))
+        for name, hi in (("step_penalty", math.inf), ("epsilon_floor", 1.0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= hi):
+                span = "in [0, 1]" if hi == 1.0 else "a finite number >= 0"
+                raise ValueError(f"{name} must be {span}, got {v!r}")
         for name in ("lr", "predictor_lr", "curiosity_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -133,8 +151,13 @@ class TrainConfig:
         return (end - episodes_played) / (end - start)
 
     def epsilon(self, episode: int, curiosity: str) -> float:
+        """The ε-greedy rate of training episode ``episode`` (0-based). Without curiosity, from
+        ``epsilon_start`` to ``epsilon_end`` over ``epsilon_decay_episodes``. With curiosity,
+        ``epsilon_floor`` times the part of the intrinsic bonus faded so far (``1 −
+        intrinsic_weight``): 0 while the bonus explores, ``epsilon_floor`` once it has faded
+        (0 by default, the reference's ε = 0)."""
         if curiosity != "none":
-            return 0.0
+            return self.epsilon_floor * (1.0 - self.intrinsic_weight(episode))
         frac = min(1.0, episode / max(1, self.epsilon_decay_episodes))
         return self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
 
@@ -493,7 +516,8 @@ class D3QNLearner:
             intrinsic = intrinsic * intrinsic_scale
             if tc.centre_intrinsic and self.curiosity is not None:
                 intrinsic = intrinsic - intrinsic.mean()
-            target = all_reward + intrinsic + self.gamma_bar * (1.0 - all_done) * q_next
+            target = (all_reward - tc.step_penalty + intrinsic
+                      + self.gamma_bar * (1.0 - all_done) * q_next)
         real_loss = F.mse_loss(_q_select(q_all, action), target[:b])
         loss = real_loss
         sim_loss = torch.zeros(())

@@ -86,6 +86,14 @@ class Options:
                     " no bootstrap, no time-out penalty) as the reference's trainer does, so"
                     " hovering short of the goal until the time-out is worth nothing",
         choices=["truncate", "terminal"])
+    step_penalty: float = option(
+        0.0, "subtract P from every step's reward in the TD targets (default 0, the reference's"
+             " targets): waiting then costs P a step rather than only a discount; the"
+             " environment's reward and evaluation are unchanged", type=float, metavar="P")
+    epsilon_floor: float = option(
+        0.0, "with curiosity, act epsilon-greedily with epsilon = F times the part of the"
+             " intrinsic bonus faded so far (default 0: no random actions, the reference's"
+             " recipe)", type=float, metavar="F")
     threads: int = option(
         2, "CPU threads: 2 or more run the curiosity and predictor parts of each gradient step"
            " beside the Q part, each with threads // 2 torch threads (the same results as 1)")
@@ -100,7 +108,7 @@ NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile")
 resume may change them."""
 
 LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_fade": None,
-                  "timeouts": "truncate", "init": None}
+                  "timeouts": "truncate", "init": None, "step_penalty": 0.0, "epsilon_floor": 0.0}
 """What runs started before an option existed trained with: the option's value for them."""
 
 
@@ -195,6 +203,11 @@ def _check_options(o: Options) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be a positive integer, got {v!r}")
     if o.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {o.seed}")
+    for name, hi in (("step_penalty", math.inf), ("epsilon_floor", 1.0)):
+        v = getattr(o, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= hi):
+            span = "in [0, 1]" if hi == 1.0 else "a finite number >= 0"
+            raise ValueError(f"--{name.replace('_', '-')} must be {span}, got {v!r}")
     if o.timeouts not in ("truncate", "terminal"):
         raise ValueError(f"--timeouts must be 'truncate' or 'terminal', got {o.timeouts!r}")
 
@@ -284,7 +297,8 @@ def train(o: Options) -> dict[str, Any]:
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
                      lr=o.lr, predictor_lr=o.lr, centre_intrinsic=o.centre_intrinsic,
-                     intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade)
+                     intrinsic_cap=o.intrinsic_cap, intrinsic_fade=o.intrinsic_fade,
+                     step_penalty=o.step_penalty, epsilon_floor=o.epsilon_floor)
     resuming = o.resume and (Path(o.out) / RESUME_FILE).is_file()
     init = _init_source(o, mc) if o.init is not None and not resuming else None
     run_config = {"options": {k: v for k, v in asdict(o).items() if k not in NOT_RUN_OPTIONS},

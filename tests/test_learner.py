@@ -291,6 +291,42 @@ def test_intrinsic_fade_must_be_two_ordered_episode_counts(fade):
         TrainConfig(intrinsic_fade=fade)
 
 
+def test_step_penalty_enters_every_target_as_a_constant_cost():
+    """``step_penalty`` p subtracts p from the reward of every real and simulated TD target: it
+    trains exactly as a constant uncentred bonus of −p, and differs from no penalty."""
+    batch = _filled_buffer().sample(np.random.default_rng(0), 32)
+
+    def td(bonus, penalty):
+        return _learner_with_constant_bonus(bonus, centre_intrinsic=False,
+                                            step_penalty=penalty).update(batch)
+
+    penalised, negative_bonus, plain = td(0.0, 0.05), td(-0.05, 0.0), td(0.0, 0.0)
+    assert penalised["td"] == pytest.approx(negative_bonus["td"], rel=1e-5)
+    assert penalised["td_simulated"] == pytest.approx(negative_bonus["td_simulated"], rel=1e-5)
+    assert abs(penalised["td"] - plain["td"]) > 1e-4
+    assert penalised["intrinsic_reward"] == pytest.approx(0.0)     # the penalty is not a bonus
+
+
+def test_epsilon_floor_explores_as_the_bonus_fades():
+    """With curiosity, ε is ``epsilon_floor`` times the part of the bonus faded: 0 while it
+    explores, the floor once it has faded; 0 throughout by default; without curiosity the
+    floor does not apply (ε decays from 0.5 to 0.1)."""
+    tc = TrainConfig(intrinsic_fade=(10, 20), epsilon_floor=0.1)
+    assert [tc.epsilon(n, "hyper") for n in (0, 10, 15, 20, 900)] == pytest.approx(
+        [0.0, 0.0, 0.05, 0.1, 0.1])
+    assert TrainConfig(intrinsic_fade=(10, 20)).epsilon(900, "hyper") == 0.0
+    assert TrainConfig(intrinsic_fade=None, epsilon_floor=0.1).epsilon(900, "hyper") == 0.0
+    assert tc.epsilon(0, "none") == 0.5 and tc.epsilon(4000, "none") == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("field,value", [("step_penalty", -0.01), ("step_penalty", float("nan")),
+                                         ("step_penalty", float("inf")), ("epsilon_floor", 1.5),
+                                         ("epsilon_floor", -0.1), ("epsilon_floor", "0.1")])
+def test_step_penalty_and_epsilon_floor_are_checked(field, value):
+    with pytest.raises(ValueError, match=field):
+        TrainConfig(**{field: value})
+
+
 @pytest.mark.parametrize("agent,curiosity", [("hyp2nav", "hyper"), ("sgd3qn", "re3")])
 def test_intrinsic_rewards_are_those_a_training_step_uses(agent, curiosity):
     """``intrinsic_rewards`` gives a batch's raw real and simulated bonuses without training; the

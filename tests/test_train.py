@@ -229,6 +229,12 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--timeouts", "never", "--out", str(tmp_path / "w"), "--no-progress"])
     assert "--timeouts" in capsys.readouterr().err
+    for flag, value, says in (("--step-penalty", "-0.01", "a finite number >= 0"),
+                              ("--epsilon-floor", "2", "in [0, 1]")):
+        with pytest.raises(SystemExit):
+            main([flag, value, "--out", str(tmp_path / "p"), "--no-progress"])
+        assert f"{flag} must be {says}, got" in capsys.readouterr().err
+        assert not (tmp_path / "p").exists()
 
 
 def _greedy_distances(learner, scenario) -> tuple[list[float], str]:
