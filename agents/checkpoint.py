@@ -4,7 +4,8 @@
 A checkpoint (``torch.save`` of a plain dict, written atomically: temporary file, then
 ``os.replace``) holds ``format`` (``"crowdnav-mz/checkpoint"``), ``version``, ``label``,
 ``model`` (:class:`~crowdnav_mz.agents.networks.ModelConfig` as a dict), ``train`` (the
-:class:`~crowdnav_mz.agents.d3qn.TrainConfig`), ``scenario`` (the training scenario as a dict),
+:class:`~crowdnav_mz.agents.d3qn.TrainConfig`), ``scenario`` (the training scenario as a dict;
+for a run on several, ``{"name": "a+b", "crowd": {"policy": …}, "mix": [each one's dict]}``),
 ``time_step_s``, ``v_pref``, ``reward_weights``, ``episode`` (episodes trained), ``metrics``
 (e.g. the validation summary) and ``networks`` (Q network, state predictor, curiosity weights).
 The training-state file of ``--resume`` is a separate, larger file (replay buffer, optimisers,

@@ -36,7 +36,12 @@ _FADE = (3000, 6000)
 class Options:
     """Command-line options of the trainer (also usable from Python: ``train(Options(...))``)."""
 
-    scenario: str = option("complex", "scenario name or .toml path (default complex)")
+    scenario: str = option(
+        "complex", "scenario name or .toml path (default complex); several, comma-separated"
+                   " (doorway,cluttered), train one robot on all of them: episodes take the"
+                   " scenarios in turn, each has its own replay of --buffer-size / k transitions,"
+                   " the gradient steps draw their batches from each in turn, and validation runs"
+                   " --val-episodes on each")
     agent: str = option("hyp2nav", "hyp2nav: HyperPlanner head; sgd3qn: Euclidean head",
                         choices=["hyp2nav", "sgd3qn"])
     embedding_dim: int | None = option(
@@ -114,7 +119,48 @@ LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_f
 
 def default_out(o: Options) -> str:
     """The run directory of ``o`` when ``--out`` is not given."""
-    return f"runs/{Path(o.scenario).stem}-{o.agent}-{o.curiosity}-seed{o.seed}"
+    stem = "+".join(Path(name).stem for name in scenario_names(o.scenario))
+    return f"runs/{stem}-{o.agent}-{o.curiosity}-seed{o.seed}"
+
+
+def scenario_names(spec: str) -> list[str]:
+    """The scenarios of ``--scenario``: one name or path, or several separated by commas."""
+    names = [n.strip() for n in str(spec).split(",")]
+    if any(not n for n in names):
+        raise ValueError(f"--scenario {spec!r}: an empty name between commas")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--scenario {spec!r} names a scenario twice")
+    return names
+
+
+MIX_FIELDS = (("time_step_s", lambda s: s.time_step_s), ("robot.v_pref_mps", lambda s: s.robot.v_pref_mps),
+              ("robot.radius_m", lambda s: s.robot.radius_m),
+              ("robot.wall_nodes", lambda s: s.robot.wall_nodes), ("reward", lambda s: s.reward))
+"""What every scenario of one run must share: they fix the learner's discount, its look-ahead
+and reward estimate, and its observation's wall nodes."""
+
+
+def load_scenarios(spec: str) -> list[Any]:
+    """The scenarios of ``--scenario`` loaded; several must agree on :data:`MIX_FIELDS` and use
+    unicycle kinematics, else ``ValueError`` naming the scenario and what differs."""
+    from crowdnav_mz.scenario import load_scenario
+
+    scenarios = [load_scenario(n) for n in scenario_names(spec)]
+    for sc in scenarios:
+        if sc.robot.kinematics != "unicycle":
+            raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {sc.name!r}"
+                             f" has {sc.robot.kinematics!r} (override with robot__kinematics)")
+    first = scenarios[0]
+    for sc in scenarios[1:]:
+        for field, get in MIX_FIELDS:
+            if get(sc) != get(first):
+                raise ValueError(f"scenarios {first.name!r} and {sc.name!r} differ in {field}"
+                                 f" ({get(first)!r} against {get(sc)!r}); one robot trains only on"
+                                 " scenarios that share time step, robot speed and radius, wall"
+                                 " nodes and reward")
+    if len({sc.name for sc in scenarios}) != len(scenarios):
+        raise ValueError(f"--scenario {spec!r} names a scenario twice")
+    return scenarios
 
 
 def saved_options(options: Mapping[str, Any], **values: Any) -> Options:
@@ -231,11 +277,14 @@ def _upgrade(saved: dict[str, Any], o: Options, train_keys: set[str]) -> None:
 
 def play_and_learn(env: Any, robot: Any, learner: Any, buffer: Any, rng: np.random.Generator, *,
                    seed: int, eps: float, gamma: float, terminal_timeouts: bool,
-                   episodes_played: int, out: Any) -> dict[str, Any]:
+                   episodes_played: int, out: Any, replay: Any = None) -> dict[str, Any]:
     """One training episode of the D3QN robot: play episode ``seed`` of ``env`` (a
     :class:`crowdnav_mz.wrappers.RobotEnv`) with ``robot`` (ε-greedy with ``eps``, the random
     actions drawn from ``rng``) into ``buffer``, then, once it holds a batch, take the learner's
     gradient steps for the ``episodes_played``-th episode (batches sampled from ``rng``).
+    ``replay``, a list of buffers (one per scenario of a mixed run, ``buffer`` among them),
+    gives the batches instead: the gradient steps take them from each buffer that holds a batch
+    in turn.
 
     Returns the episode's last ``info``, its discounted ``return`` (``gamma`` per step), its
     ``steps``, the mean ``losses`` (NaN before learning starts) and ``learn_start`` (when the
@@ -261,10 +310,11 @@ def play_and_learn(env: Any, robot: Any, learner: Any, buffer: Any, rng: np.rand
     losses = {"td": math.nan, "td_simulated": math.nan, "predictor": math.nan,
               "curiosity": math.nan, "intrinsic_reward": math.nan}
     learner.intrinsic_weight = tc.intrinsic_weight(episodes_played)
-    if buffer.size >= tc.batch_size:
+    ready = [b for b in (replay if replay is not None else [buffer]) if b.size >= tc.batch_size]
+    if ready:
         acc = {k: 0.0 for k in losses}
-        for _ in range(tc.batches_per_episode):
-            for k, v in learner.update(buffer.sample(rng, tc.batch_size)).items():
+        for j in range(tc.batches_per_episode):
+            for k, v in learner.update(ready[j % len(ready)].sample(rng, tc.batch_size)).items():
                 acc[k] += v
         losses = {k: v / tc.batches_per_episode for k, v in acc.items()}
         bad = [k for k, v in losses.items() if not math.isfinite(v)]
@@ -284,15 +334,17 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.agents.d3qn import D3QNLearner, D3QNRobot, ReplayBuffer, TrainConfig
     from crowdnav_mz.evaluation import run_episodes
     from crowdnav_mz.metrics import step_discount, summarize
-    from crowdnav_mz.scenario import load_scenario, scenario_to_dict
+    from crowdnav_mz.scenario import scenario_to_dict
     from crowdnav_mz.wrappers import RobotEnv
 
     _check_options(o)
     torch.set_num_threads(max(1, o.threads // 2))
-    scenario = load_scenario(o.scenario)
-    if scenario.robot.kinematics != "unicycle":
-        raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {scenario.name!r}"
-                         f" has {scenario.robot.kinematics!r} (override with robot__kinematics)")
+    scenarios = load_scenarios(o.scenario)
+    scenario, k = scenarios[0], len(scenarios)
+    if o.buffer_size // k < o.batch_size:
+        raise ValueError(f"--buffer-size {o.buffer_size} over {k} scenarios leaves"
+                         f" {o.buffer_size // k} transitions each, fewer than --batch-size"
+                         f" {o.batch_size}")
     mc = _model_config(o, scenario)
     tc = TrainConfig(batch_size=o.batch_size, batches_per_episode=o.batches_per_episode,
                      buffer_size=o.buffer_size, target_update_episodes=o.target_update_episodes,
@@ -313,9 +365,10 @@ def train(o: Options) -> dict[str, Any]:
         learner.parallel = o.threads >= 2
         if o.compile:
             learner.compile()
-        env = RobotEnv(scenario, humans=o.humans, split="train")
-        run.close_at_end(env)
-        buffer = ReplayBuffer(tc.buffer_size, env.observation_space.shape[0])
+        envs = [RobotEnv(sc, humans=o.humans, split="train") for sc in scenarios]
+        for env in envs:
+            run.close_at_end(env)
+        buffers = [ReplayBuffer(tc.buffer_size // k, env.observation_space.shape[0]) for env in envs]
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xD3]))
         recent: deque[int] = deque(maxlen=100)
         st = run.load()
@@ -333,15 +386,19 @@ def train(o: Options) -> dict[str, Any]:
                                      " --no-intrinsic-fade)") from None
                 raise
             learner.load_training_state(st["learner"])
-            buffer = ReplayBuffer.from_state_dict(as_arrays(st["buffer"]))
+            buffers = [ReplayBuffer.from_state_dict(as_arrays(b))
+                       for b in (st["buffers"] if "buffers" in st else [st["buffer"]])]
             rng.bit_generator.state = st["rng"]
             torch.set_rng_state(st["torch_rng"])
             recent.extend(st["recent"])
         label = _label(mc)
-        run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train {label} on {scenario.name}")
+        names = "+".join(sc.name for sc in scenarios)
+        run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train {label} on {names}")
         run.write_config({**run_config, "label": label, "parameters": learner.parameter_counts(),
                           "commits": _commits(run)})
-        scenario_dict = scenario_to_dict(scenario)
+        scenario_dict = scenario_to_dict(scenario) if k == 1 else {
+            "name": names, "crowd": {"policy": "+".join(dict.fromkeys(sc.crowd.policy for sc in scenarios))},
+            "mix": [scenario_to_dict(sc) for sc in scenarios]}
         gamma = step_discount(scenario.time_step_s, scenario.robot.v_pref_mps)
         terminal_timeouts = o.timeouts == "terminal"
         robot = D3QNRobot(learner, label)
@@ -349,9 +406,10 @@ def train(o: Options) -> dict[str, Any]:
             seed = _episode_seed(o.seed, episode)
             eps = tc.epsilon(episode, mc.curiosity)
             t_act = time.perf_counter()
+            env, buffer = envs[episode % k], buffers[episode % k]
             ep = play_and_learn(env, robot, learner, buffer, rng, seed=seed, eps=eps, gamma=gamma,
                                 terminal_timeouts=terminal_timeouts, episodes_played=episode + 1,
-                                out=run.out)
+                                out=run.out, replay=buffers if k > 1 else None)
             info, ret, steps, losses, t_learn = (ep["info"], ep["return"], ep["steps"],
                                                  ep["losses"], ep["learn_start"])
             recent.append(info["event"] == "success")
@@ -361,7 +419,8 @@ def train(o: Options) -> dict[str, Any]:
                 learner.update_target()
             row = {"episode": done, "seed": seed, "event": info["event"], "steps": steps,
                    "time_s": info["time_s"], "return": ret, "epsilon": eps,
-                   "success_rate_100": sum(recent) / len(recent), "buffer": buffer.size,
+                   "success_rate_100": sum(recent) / len(recent),
+                   "buffer": sum(b.size for b in buffers),
                    "updates": learner.updates, "act_s": t_learn - t_act,
                    "learn_s": t_end - t_learn, "wall_s": run.elapsed(), **losses}
             run.log(row, {"charts/return": ret, "charts/success_rate_100": row["success_rate_100"],
@@ -373,8 +432,9 @@ def train(o: Options) -> dict[str, Any]:
                     {"success": f"{row['success_rate_100']:.2f}", "ret": f"{ret:.3f}",
                      "r_int": f"{losses['intrinsic_reward']:.3g}"})
             if run.validation_due(done):
-                records = run_episodes(robot, scenario, o.humans, o.val_episodes, 0, split="val",
-                                       progress=False)
+                records = [r for sc in scenarios
+                           for r in run_episodes(robot, sc, o.humans, o.val_episodes, 0, split="val",
+                                                 progress=False)]
                 s = summarize(records, gamma, scenario.reward.discomfort_dist_m)
                 metrics = {k: s[k] for k in ("success_rate", "collision_rate", "timeout_rate",
                                              "navigation_time_s", "average_return")}
@@ -386,7 +446,8 @@ def train(o: Options) -> dict[str, Any]:
                                                     episode=done,
                                                     metrics={"validation": run.last_validation}))
                 run.checkpoint(done, {"learner": learner.training_state(),
-                                      "buffer": as_tensors(buffer.state_dict()),
+                                      **({"buffer": as_tensors(buffers[0].state_dict())} if k == 1
+                                         else {"buffers": [as_tensors(b.state_dict()) for b in buffers]}),
                                       "rng": rng.bit_generator.state,
                                       "torch_rng": torch.get_rng_state(), "recent": list(recent)})
     return {"episodes": o.episodes, "best_validation_return": run.best,

@@ -14,6 +14,19 @@ the intrinsic rewards' weight falls linearly from 1 at episode 3,000 to 0 at epi
 (``--intrinsic-fade START END`` moves it; ``--no-intrinsic-fade`` keeps the weight at 1, as the
 reference does). Runs of at most 3,000 episodes never fade.
 
+Two more departures are off by default: ``--step-penalty P`` teaches the learner that every step
+costs P (the TD targets use ``r − P``; the environment's reward and every evaluation are
+unchanged), and ``--epsilon-floor F`` explores ε-greedily with ε = F once the curiosity bonus has
+faded (rising with the fade), where the reference acts greedily throughout.
+
+``--scenario a,b,…`` trains one robot on several scenarios: episode i plays scenario i mod k, each
+scenario keeps its own replay of ``--buffer-size / k`` transitions (their observations differ in
+size with their crowds), the gradient steps after an episode take their batches from each replay
+in turn, and each validation runs ``--val-episodes`` on every scenario and ranks checkpoints by
+the average return over all of them. The scenarios must share the time step, the robot's speed
+and radius, its wall nodes and the reward (the error names what differs). Checkpoints name the
+mix (``a+b``) and keep each scenario's description.
+
 Training episodes use the *train* split with seeds derived from ``--seed`` and the episode number;
 validation always uses the same 100 validation-split seeds; test seeds are never touched.
 

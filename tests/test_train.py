@@ -330,3 +330,58 @@ def test_runs_from_before_intrinsic_centring_resume_only_as_they_were(tmp_path, 
     assert load_checkpoint(tmp_path / "old" / "last.pt").episode == 4
     commits = json.loads((tmp_path / "old" / "config.json").read_text())["commits"]
     assert commits[0]["from_episode"] == 0 and len(commits) == 1
+
+
+def test_one_robot_trains_on_several_scenarios_in_turn(tmp_path, scenario_file, monkeypatch):
+    """``--scenario a,b``: episodes take the scenarios in turn, each keeps its own replay (of
+    its own observation size), the gradient steps take their batches from each in turn once
+    both hold a batch, the checkpoint names the mix, and a resumed run continues exactly."""
+    from conftest import WALLED
+
+    from crowdnav_mz.agents.d3qn import D3QNLearner
+    from crowdnav_mz.spaces import robot_obs_dim
+
+    a = scenario_file(WALLED, "walled")
+    b = scenario_file(WALLED.replace('name = "walled"', 'name = "walled3"').replace("count = 2", "count = 3"),
+                      "walled3")
+    dims: list[int] = []
+    update = D3QNLearner.update
+    monkeypatch.setattr(D3QNLearner, "update", lambda self, batch: (dims.append(batch["obs"].shape[1]),
+                                                                    update(self, batch))[1])
+    mix = f"{a},{b}"
+    train(_tiny(tmp_path, mix, "mix", episodes=4, batch_size=8, batches_per_episode=4))
+    da, db = robot_obs_dim(2, 6), robot_obs_dim(3, 6)
+    assert dims[:4] == [da] * 4                      # after episode 1 only the first replay is filled
+    assert dims[4:] == [da, db] * 6                  # then both, in turn
+    rows = _rows(tmp_path / "mix" / "train.csv")
+    st = load_data(tmp_path / "mix" / "resume.pt", RESUME_FORMAT)
+    assert [int(x["obs_dim"]) for x in st["buffers"]] == [da, db]
+    steps = [int(r["steps"]) for r in rows]
+    assert [int(x["size"]) for x in st["buffers"]] == [steps[0] + steps[2], steps[1] + steps[3]]
+    assert [int(x["capacity"]) for x in st["buffers"]] == [1000, 1000]     # --buffer-size 2000 / 2
+    ck = load_checkpoint(tmp_path / "mix" / "last.pt")
+    assert ck.scenario["name"] == "walled+walled3"
+    assert [s["name"] for s in ck.scenario["mix"]] == ["walled", "walled3"]
+    train(_tiny(tmp_path, mix, "split", episodes=2, batch_size=8, batches_per_episode=4))
+    train(_tiny(tmp_path, mix, "split", episodes=4, batch_size=8, batches_per_episode=4, resume=True))
+    q = load_checkpoint(tmp_path / "split" / "last.pt").learner.q.state_dict()
+    for name, p in ck.learner.q.state_dict().items():
+        assert torch.equal(p, q[name]), name
+
+
+def test_scenarios_of_one_run_must_agree(tmp_path, scenario_file):
+    """Scenarios that differ in what fixes the learner (time step, wall nodes, …) are refused
+    before anything is written, naming both and what differs; so is a repeated scenario."""
+    from conftest import WALLED
+
+    walled = scenario_file(WALLED, "walled")
+    slow = scenario_file(WALLED.replace("time_step_s = 0.25", "time_step_s = 0.5")
+                         .replace('name = "walled"', 'name = "slow"'), "slow")
+    cases = [(f"{walled},{slow}", "'walled' and 'slow' differ in time_step_s"),
+             (f"{walled},simple", "differ in robot.wall_nodes"),
+             (f"{walled},{walled}", "names a scenario twice"),
+             (f"{walled},", "an empty name between commas")]
+    for spec, message in cases:
+        with pytest.raises(ValueError, match=message):
+            train(_tiny(tmp_path, spec, "bad"))
+        assert not (tmp_path / "bad").exists()
