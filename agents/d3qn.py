@@ -41,11 +41,11 @@ module and their optimisers, and does one training step on a batch of real trans
   99 % validation success (episode 6,000) to 56 % (10,000); with it, it held 95–100 %.
 * **A step penalty** (``step_penalty`` p ≥ 0, default 0; not in the reference): every TD target,
   real and simulated, is ``r − p + …``. The environment's reward and the evaluation are
-  unchanged; only what the learner is taught differs. Why: with the reference's reward a robot
-  that waits behind a standing human loses nothing but discounting (γ̄ ≈ 0.974 a step), so the Q
-  values of waiting and of going round differ by a few per cent and the greedy planner freezes
-  in ``corridor``; a penalty makes each step spent waiting cost ``p``. The planner's ranking is
-  unaffected by it directly (it shifts every action's ``r̂`` alike).
+  unchanged; only what the learner is taught differs. Under the reference's reward a robot that
+  waits loses only discounting (γ̄ ≈ 0.974 a step); with p each waiting step also costs p. It
+  shifts every action's ``r̂`` alike, so the planner's ranking changes only through Q. Keep
+  ``p < (1 − γ̄)·0.25 ≈ 0.0065``: above it, waiting for ever (−p / (1 − γ̄)) is worth less than
+  a collision (−0.25).
 * **An ε floor after the fade** (``epsilon_floor``, default 0): with curiosity, training acts
   ε-greedily with ε = ``epsilon_floor · (1 − intrinsic weight)``, so exploration goes on once
   the bonus has faded (with the reference's ε = 0 a robot that waits never tries passing again).

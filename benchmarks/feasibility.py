@@ -2,7 +2,7 @@
 whose crowd does not see the robot.
 
 Rerun: ``python benchmarks/feasibility.py [--scenarios corridor,doorway,cluttered,corridor_room]
-[--crowd orca] [--episodes 200] [--cell 0.05] [--out feasibility.json]``
+[--crowd orca] [--episodes 200] [--cell 0.05] [--margin 0] [--out feasibility.json]``
 
 With ``robot.visible = false`` the humans' paths do not depend on the robot until it collides
 (which ends the episode), so each test seed has one fixed crowd future
@@ -15,6 +15,10 @@ the set reaches the goal (within the robot's radius) before the time limit. It b
 robot of that speed and size can do among that crowd — the unicycle robot has a turning limit on
 top — up to the grid's resolution. Prints, per scenario, the winnable fraction with its 95 %
 Wilson interval and the oracle's mean time to the goal, as JSON.
+
+``--margin M`` keeps the oracle a further M metres from every human (not from walls): with the
+reward's discomfort distance (0.2 m) it counts the episodes that can be won without ever
+entering anyone's discomfort zone, that is without paying the reward's discomfort term.
 """
 
 from __future__ import annotations
@@ -52,8 +56,9 @@ def _static_free(scenario, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return free
 
 
-def winnable(env: RobotEnv, seed: int, cell: float) -> float | None:
-    """The oracle's time to the goal (s) in episode ``seed``, or ``None`` if it cannot get there."""
+def winnable(env: RobotEnv, seed: int, cell: float, margin: float = 0.0) -> float | None:
+    """The oracle's time to the goal (s) in episode ``seed``, or ``None`` if it cannot get there
+    while keeping ``margin`` metres clear of every human."""
     s = env.env.scenario
     track = _without_robot(env, seed)                       # (steps + 1, n, 2)
     radii = env.env.world.radius[1:]
@@ -79,7 +84,7 @@ def winnable(env: RobotEnv, seed: int, cell: float) -> float | None:
         bounding window of cells only."""
         clear = np.ones(X.shape, bool)
         for j, c in enumerate(q):
-            reach_m = r + radii[j]
+            reach_m = r + radii[j] + margin
             i0 = np.maximum(np.floor((c - reach_m - origin) / cell).astype(int), 0)
             i1 = np.minimum(np.ceil((c + reach_m - origin) / cell).astype(int) + 1, X.shape)
             win = (slice(i0[0], i1[0]), slice(i0[1], i1[1]))
@@ -104,18 +109,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--crowd", default=None, help="crowd policy (default: each scenario's)")
     p.add_argument("--episodes", type=int, default=200, help="test seeds 0 … episodes − 1")
     p.add_argument("--cell", type=float, default=0.05, help="grid cell (m)")
+    p.add_argument("--margin", type=float, default=0.0,
+                   help="extra clearance from every human (m; 0.2 = the discomfort distance)")
     p.add_argument("--out", default=None, help="also write the JSON here")
     a = p.parse_args(argv)
-    if a.episodes < 1 or not a.cell > 0:
-        p.error("--episodes must be >= 1 and --cell > 0")
-    result = {"episodes": a.episodes, "cell_m": a.cell, "scenarios": {}}
+    if a.episodes < 1 or not a.cell > 0 or not a.margin >= 0:
+        p.error("--episodes must be >= 1, --cell > 0 and --margin >= 0")
+    result = {"episodes": a.episodes, "cell_m": a.cell, "margin_m": a.margin, "scenarios": {}}
     for name in [x.strip() for x in a.scenarios.split(",") if x.strip()]:
         env = RobotEnv(name, humans=a.crowd, split="test")
         if env.env.scenario.robot.visible:
             p.error(f"scenario {name!r}: the robot is visible to its crowd, whose paths then depend"
                     " on the robot; this bound holds only for an unseen robot")
         t0 = time.perf_counter()
-        times = [winnable(env, seed, a.cell) for seed in range(a.episodes)]
+        times = [winnable(env, seed, a.cell, a.margin) for seed in range(a.episodes)]
         env.close()
         won = [x for x in times if x is not None]
         lo, hi = wilson_interval(len(won), a.episodes)

@@ -50,6 +50,11 @@ class Options:
     curiosity: str = option("hyper", "exploration: HyperCuriosity, ICM, RE3 or none (epsilon-greedy)",
                             choices=["hyper", "icm", "re3", "none"])
     curvature: float = option(1.0, "curvature c of the ball")
+    discomfort: float | None = option(
+        None, "train with this weight of the reward's discomfort term instead of the scenario's"
+              " (reward.discomfort, 1 in every shipped scenario): the training rewards, the"
+              " planner's reward estimate and validation use it; the robot is tested on the"
+              " scenario as it is", type=float, metavar="W")
     humans: str | None = option(
         None, "crowd policy (a registered name or package.module:Class; default: the scenario's)")
     episodes: int = option(10_000, "training episodes in total")
@@ -113,7 +118,8 @@ NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile")
 resume may change them."""
 
 LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_fade": None,
-                  "timeouts": "truncate", "init": None, "step_penalty": 0.0, "epsilon_floor": 0.0}
+                  "timeouts": "truncate", "init": None, "step_penalty": 0.0, "epsilon_floor": 0.0,
+                  "discomfort": None}
 """What runs started before an option existed trained with: the option's value for them."""
 
 
@@ -140,12 +146,14 @@ MIX_FIELDS = (("time_step_s", lambda s: s.time_step_s), ("robot.v_pref_mps", lam
 and reward estimate, and its observation's wall nodes."""
 
 
-def load_scenarios(spec: str) -> list[Any]:
-    """The scenarios of ``--scenario`` loaded; several must agree on :data:`MIX_FIELDS` and use
-    unicycle kinematics, else ``ValueError`` naming the scenario and what differs."""
+def load_scenarios(spec: str, discomfort: float | None = None) -> list[Any]:
+    """The scenarios of ``--scenario`` loaded (with ``reward.discomfort`` replaced by
+    ``discomfort`` unless None); several must agree on :data:`MIX_FIELDS` and use unicycle
+    kinematics, else ``ValueError`` naming the scenario and what differs."""
     from crowdnav_mz.scenario import load_scenario
 
-    scenarios = [load_scenario(n) for n in scenario_names(spec)]
+    overrides = {} if discomfort is None else {"reward.discomfort": discomfort}
+    scenarios = [load_scenario(n, **overrides) for n in scenario_names(spec)]
     for sc in scenarios:
         if sc.robot.kinematics != "unicycle":
             raise ValueError(f"the D3QN learner needs unicycle kinematics; scenario {sc.name!r}"
@@ -254,6 +262,10 @@ def _check_options(o: Options) -> None:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= hi):
             span = "in [0, 1]" if hi == 1.0 else "a finite number >= 0"
             raise ValueError(f"--{name.replace('_', '-')} must be {span}, got {v!r}")
+    if o.discomfort is not None and (isinstance(o.discomfort, bool)
+                                     or not isinstance(o.discomfort, (int, float))
+                                     or not (math.isfinite(o.discomfort) and o.discomfort >= 0)):
+        raise ValueError(f"--discomfort must be a finite number >= 0, got {o.discomfort!r}")
     if o.timeouts not in ("truncate", "terminal"):
         raise ValueError(f"--timeouts must be 'truncate' or 'terminal', got {o.timeouts!r}")
 
@@ -339,7 +351,7 @@ def train(o: Options) -> dict[str, Any]:
 
     _check_options(o)
     torch.set_num_threads(max(1, o.threads // 2))
-    scenarios = load_scenarios(o.scenario)
+    scenarios = load_scenarios(o.scenario, o.discomfort)
     scenario, k = scenarios[0], len(scenarios)
     if o.buffer_size // k < o.batch_size:
         raise ValueError(f"--buffer-size {o.buffer_size} over {k} scenarios leaves"

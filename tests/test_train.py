@@ -385,3 +385,23 @@ def test_scenarios_of_one_run_must_agree(tmp_path, scenario_file):
         with pytest.raises(ValueError, match=message):
             train(_tiny(tmp_path, spec, "bad"))
         assert not (tmp_path / "bad").exists()
+
+
+def test_discomfort_replaces_the_reward_weight_the_robot_trains_with(tmp_path, scenario_file, capsys):
+    """``--discomfort W`` trains with the reward's discomfort weight W: the checkpoint's
+    scenario and the planner's reward estimate carry W, and the recipe records it; a negative
+    weight is refused before anything is written."""
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "soft", episodes=2, discomfort=0.25))
+    ck = load_checkpoint(tmp_path / "soft" / "last.pt")
+    assert ck.scenario["reward"]["discomfort"] == 0.25
+    assert ck.learner.reward_weights.discomfort == 0.25
+    assert ck.learner.lookahead.w.discomfort == 0.25
+    cfg = json.loads((tmp_path / "soft" / "config.json").read_text())
+    assert cfg["options"]["discomfort"] == 0.25
+    train(_tiny(tmp_path, sc, "plain", episodes=2))
+    assert load_checkpoint(tmp_path / "plain" / "last.pt").learner.reward_weights.discomfort == 1.0
+    with pytest.raises(SystemExit):
+        main(["--discomfort", "-1", "--out", str(tmp_path / "neg"), "--no-progress"])
+    assert "--discomfort must be a finite number >= 0, got -1.0" in capsys.readouterr().err
+    assert not (tmp_path / "neg").exists()
