@@ -14,7 +14,12 @@ also writes them, with the per-episode records (each with its social metrics) wh
 ``--paper-tables`` re-evaluates all of them and the ORCA robot on the paper's test scenarios and
 prints its tables beside ours (:mod:`crowdnav_mz.paper`; ``--markdown PATH`` for the README).
 
-``--workers N`` runs blocks of episodes in N spawned processes with identical results.
+``--workers N`` runs blocks of episodes in N spawned processes with identical results, for users
+without Ray. ``--ray`` runs each block of (robot, crowd, scenario, seed range) as a Ray task
+instead (:mod:`crowdnav_mz.cluster`, the optional extra ``pip install -e ".[ray]"``): alone, on a
+local Ray instance of ``--ray-cpus`` CPUs (default: all of this machine's); with an address
+(``--ray auto``, ``--ray ray://host:port``), on that cluster. The per-episode records are those
+of ``--workers 1``, in the same order; a failed task is reported and run again.
 
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
@@ -92,6 +97,12 @@ def main(argv: list[str] | None = None) -> int:
                         " one, and more threads only wait on each other)")
     p.add_argument("--workers", type=int, default=1,
                    help="processes that run blocks of episodes (same results for any number)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the blocks of episodes as Ray tasks: alone, on a local Ray instance;"
+                        " with auto or ray://host:port, on that cluster (same results as"
+                        " --workers 1)")
+    p.add_argument("--ray-cpus", type=int, default=None,
+                   help="with --ray alone: CPUs of the local Ray instance (default: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.first_seed < 0:
@@ -104,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
+    if args.ray is not None and args.workers > 1:
+        p.error("--ray and --workers > 1 do not combine: Ray places the blocks itself")
+    if args.ray is not None and args.compile:
+        p.error("--compile and --ray do not combine (a compiled robot stays in its process)")
+    if args.ray_cpus is not None and args.ray != "local":
+        p.error("--ray-cpus sizes a local Ray instance: give it with --ray alone")
     if sum(x is not None and x is not False for x in (args.robot, args.checkpoint, args.pretrained,
                                                       args.paper_tables or None)) > 1:
         p.error("give one of --robot, --checkpoint, --pretrained and --paper-tables")
@@ -116,6 +133,19 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--crowd-cost applies to one robot (--robot, --checkpoint or --pretrained)")
     if args.markdown and not args.paper_tables:
         p.error("--markdown applies to --paper-tables")
+    if args.ray is None:
+        return _main(p, args)
+    from crowdnav_mz.cluster import ray_session
+
+    try:
+        with ray_session(args.ray, args.ray_cpus):
+            return _main(p, args)
+    except USER_ERRORS as exc:
+        fail(p, exc)
+    return 0
+
+
+def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.paper_tables:
         return _paper_tables_main(p, args)
     args.scenario = args.scenario or "complex"
@@ -138,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides = {"robot__visible": True} if args.robot_visible else {}
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
                             progress=not args.no_progress, workers=args.workers,
-                            crowd_cost=args.crowd_cost, **overrides)
+                            crowd_cost=args.crowd_cost, ray=args.ray, **overrides)
                    for c in crowds]
         if len(results) == 1:
             print(format_summary(results[0]["summary"]))
@@ -168,7 +198,7 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
                 " --pretrained NAME --humans … for other crowds")
     try:
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
-                            progress=not args.no_progress, scenarios=scenarios)
+                            progress=not args.no_progress, scenarios=scenarios, ray=args.ray)
         print(format_tables(rows))
         if args.markdown:
             text = format_tables(rows, markdown=True) + "\n"

@@ -86,7 +86,7 @@ def robot_mix(names: str | list[str]) -> list[Any]:
 
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
                  first_seed: int = 0, split: str = "test", progress: bool = True,
-                 workers: int = 1, crowd_cost: bool = False,
+                 workers: int = 1, crowd_cost: bool = False, ray: str | None = None,
                  **overrides: Any) -> list[metrics.EpisodeRecord]:
     """Run ``episodes`` episodes of ``robot`` (seeds ``first_seed …``) and return their records.
 
@@ -96,6 +96,10 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
     ``workers > 1`` runs blocks of episodes in that many processes (spawned; the robot and the
     crowd model are pickled to them, one torch thread each). Every episode depends only on its
     seed, so the records are the same, in the same order, whatever the number of workers (tested).
+
+    ``ray`` (an address, or ``"local"`` for an instance on this machine) runs the blocks as Ray
+    tasks instead (:mod:`crowdnav_mz.cluster`), in a session the caller holds or one opened for
+    this call; a failed block is reported and run again. The records are again the same.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
@@ -103,6 +107,8 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
         raise ValueError(f"first_seed must be a non-negative integer, got {first_seed!r}")
+    if ray is not None and workers > 1:
+        raise ValueError("--ray and --workers > 1 do not combine: Ray places the blocks itself")
     seeds = list(range(first_seed, first_seed + episodes))
     name = load_scenario(scenario, **overrides).name
     bar = progress_bar(episodes, progress, f"eval {name}")
@@ -119,7 +125,17 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
                             collision=f"{counts['collision'] / len(records):.3f}")
 
     try:
-        if workers == 1:
+        if ray is not None:
+            _check_picklable(robot)
+            from crowdnav_mz import cluster
+
+            with cluster.ray_session(ray):
+                size = max(1, min(25, -(-episodes // (4 * cluster.cluster_cpus()))))
+                calls = [(scenario, humans, split, overrides, seeds[k:k + size], crowd_cost)
+                         for k in range(0, episodes, size)]
+                cluster.run_tasks(_run_block_of, calls, _describe_block(name, humans),
+                                  done=lambda i, recs: done(recs), shared={"robot": robot})
+        elif workers == 1:
             env, without = _episode_envs(robot, scenario, humans, split, overrides, crowd_cost)
             try:
                 for seed in seeds:
@@ -132,10 +148,7 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            if getattr(robot, "compiled", False) or getattr(getattr(robot, "learner", None),
-                                                            "compiled", False):
-                raise ValueError("a compiled robot cannot be sent to worker processes; evaluate"
-                                 " it without --compile, or with --workers 1")
+            _check_picklable(robot)
             size = max(1, min(25, -(-episodes // (4 * workers))))
             blocks = [seeds[k:k + size] for k in range(0, episodes, size)]
             ctx = multiprocessing.get_context("spawn")
@@ -148,6 +161,20 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         if bar is not None:
             bar.close()
     return records
+
+
+def _check_picklable(robot: Any) -> None:
+    if getattr(robot, "compiled", False) or getattr(getattr(robot, "learner", None),
+                                                    "compiled", False):
+        raise ValueError("a compiled robot cannot be sent to worker processes; evaluate"
+                         " it without --compile, or with --workers 1")
+
+
+def _describe_block(scenario: str, humans: Any):
+    def describe(call: tuple) -> str:
+        seeds = call[4]
+        return f"{scenario}/{_name(humans) if humans is not None else 'its crowd'} seeds {seeds[0]}-{seeds[-1]}"
+    return describe
 
 
 def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
@@ -366,14 +393,20 @@ def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: di
             without.close()
 
 
+def _run_block_of(scenario: Any, humans: Any, split: str, overrides: dict, seeds: list[int],
+                  crowd_cost: bool, robot: Any) -> list[metrics.EpisodeRecord]:
+    """:func:`_run_block` with the robot passed by keyword (a Ray task's shared object)."""
+    return _run_block(robot, scenario, humans, split, overrides, seeds, crowd_cost)
+
+
 def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
              first_seed: int = 0, progress: bool = True, workers: int = 1,
-             crowd_cost: bool = False, **overrides: Any) -> dict[str, Any]:
+             crowd_cost: bool = False, ray: str | None = None, **overrides: Any) -> dict[str, Any]:
     """Run the episodes and summarise them (SPEC section 6); with ``crowd_cost`` the summary
     also holds the robot's cost to the crowd (:func:`crowd_cost_summary`)."""
     t0 = time.perf_counter()
     records = run_episodes(robot, scenario, humans, episodes, first_seed, progress=progress,
-                           workers=workers, crowd_cost=crowd_cost, **overrides)
+                           workers=workers, crowd_cost=crowd_cost, ray=ray, **overrides)
     s = load_scenario(scenario, **overrides)
     summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
                                 s.reward.discomfort_dist_m)

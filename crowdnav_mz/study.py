@@ -12,6 +12,7 @@ success rate is drawn on its bar. ``--json PATH`` writes the summaries.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 from pathlib import Path
@@ -59,18 +60,20 @@ def describe(robot) -> dict[str, Any]:
 
 def embedding_study(refs: Sequence[str], scenario: str = "complex", episodes: int = 1000,
                     first_seed: int = 0, workers: int = 1, progress: bool = True,
-                    compile: bool = False) -> list[dict[str, Any]]:
+                    compile: bool = False, ray: str | None = None) -> list[dict[str, Any]]:
     from crowdnav_mz.evaluation import evaluate
 
     if compile and workers > 1:
         raise ValueError("compile and workers > 1 do not combine (a compiled robot stays in its process)")
+    if compile and ray is not None:
+        raise ValueError("compile and --ray do not combine (a compiled robot stays in its process)")
     out = []
     for ref in refs:
         robot = load_robot(ref)
         if compile:
             robot.learner.compile()
         s = evaluate(robot, scenario, None, episodes, first_seed, progress=progress,
-                     workers=workers)["summary"]
+                     workers=workers, ray=ray)["summary"]
         out.append({"ref": ref, "name": robot.name, **describe(robot), "summary": s})
     return out
 
@@ -169,6 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episodes", type=int, default=1000, help="test episodes per robot")
     e.add_argument("--first-seed", type=int, default=0, help="first test seed")
     e.add_argument("--workers", type=int, default=1, help="evaluation processes")
+    e.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the episodes as Ray tasks: alone, on a local Ray instance; with auto"
+                        " or ray://host:port, on that cluster (same results as --workers 1)")
+    e.add_argument("--ray-cpus", type=int, default=None,
+                   help="with --ray alone: CPUs of the local Ray instance (default: all)")
     e.add_argument("--compile", action="store_true",
                    help="run each planner through torch.compile (faster decisions after a short compile)")
     e.add_argument("--out", default="embedding_study.png", help="bar chart PNG")
@@ -183,8 +191,17 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(1)
-        rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
-                               progress=not a.no_progress, compile=a.compile)
+        if a.ray is not None and a.workers > 1:
+            raise ValueError("--ray and --workers > 1 do not combine: Ray places the blocks itself")
+        if a.ray_cpus is not None and a.ray != "local":
+            raise ValueError("--ray-cpus sizes a local Ray instance: give it with --ray alone")
+        with contextlib.ExitStack() as stack:
+            if a.ray is not None:
+                from crowdnav_mz.cluster import ray_session
+
+                stack.enter_context(ray_session(a.ray, a.ray_cpus))
+            rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
+                                   progress=not a.no_progress, compile=a.compile, ray=a.ray)
         print(format_table(rows))
         write_png(figure(rows), a.out)
         print(f"wrote {a.out}", file=sys.stderr)
