@@ -115,6 +115,28 @@ def add_options(parser: argparse.ArgumentParser, cls: type) -> None:
             group.add_argument(off_flag, dest=f.name, action="store_const", const=None, help=off_help)
 
 
+def option_tokens(cls: type, name: str, value: str) -> list[str]:
+    """The command-line tokens that give option ``name`` of dataclass ``cls`` the value written
+    ``value``: ``[flag, *value.split()]``, or for a switch (``true`` / ``false``) its flag, its
+    ``--no-`` flag, or nothing where the value is the one the parser gives without it.
+    ``ValueError`` for an unknown option or a switch's value that is neither."""
+    found = [(f, meta) for f, meta in _options(cls) if f.name == name]
+    if not found:
+        raise ValueError(f"{name!r} is not an option")
+    f, meta = found[0]
+    flag, default = _flag(f, meta), _cli_default(f, meta)
+    switch = _switch(f, meta, flag, default)
+    if switch is None:
+        return [flag, *value.split()]
+    if value.lower() not in ("true", "false"):
+        raise ValueError(f"{name} is a switch; its values are true and false")
+    on = value.lower() == "true"
+    if switch is argparse.BooleanOptionalAction:
+        return [flag if on else "--no-" + flag[2:]]
+    # a one-way switch: its flag gives the value opposite to the parser's default
+    return [flag] if on != default else []
+
+
 def options_from_args(cls: type, args: argparse.Namespace, **values: Any) -> Any:
     """An instance of dataclass ``cls`` from parsed arguments (``values`` add to or replace
     them): an option given as a list becomes the field's kind of value (a tuple, or a dict of

@@ -250,7 +250,8 @@ def _init_source(o: Options, mc: Any) -> Any:
     return source
 
 
-def _check_options(o: Options) -> None:
+def check_options(o: Options) -> None:
+    """``ValueError`` naming the option for values the trainer refuses (before anything runs)."""
     for name in ("episodes", "validate_every", "val_episodes", "checkpoint_every", "threads"):
         v = getattr(o, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -349,7 +350,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.scenario import scenario_to_dict
     from crowdnav_mz.wrappers import RobotEnv
 
-    _check_options(o)
+    check_options(o)
     torch.set_num_threads(max(1, o.threads // 2))
     scenarios = load_scenarios(o.scenario, o.discomfort)
     scenario, k = scenarios[0], len(scenarios)
