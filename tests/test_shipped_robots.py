@@ -16,18 +16,23 @@ EXPECTED = {
     "hyp2nav-e2-cluttered": ("hyp2nav", 2, "hyper", "cluttered", 63_076),
     "hyp2nav-e2-corridor-room": ("hyp2nav", 2, "hyper", "corridor_room", 63_076),
     "hyp2nav-e128-corridor": ("hyp2nav", 128, "hyper", "corridor", 151_150),
+    "hyp2nav-e2-obstacles": ("hyp2nav", 2, "hyper", "doorway+cluttered+corridor_room+corridor", 63_076),
 }
 WALL_NODES = {"hyp2nav-e2-doorway": 6, "hyp2nav-e2-cluttered": 6, "hyp2nav-e2-corridor-room": 6,
-              "hyp2nav-e128-corridor": 6}
+              "hyp2nav-e128-corridor": 6, "hyp2nav-e2-obstacles": 6}
 """The shipped robots that see walls, and their wall nodes (the others read open floors)."""
 MIN_SUCCESS = {"hyp2nav-e2-doorway": 0.8, "hyp2nav-e2-cluttered": 0.8,
-               "hyp2nav-e2-corridor-room": 0.8, "hyp2nav-e128-corridor": 0.6}
+               "hyp2nav-e2-corridor-room": 0.8, "hyp2nav-e128-corridor": 0.6,
+               "hyp2nav-e2-obstacles": 0.7}
 """Success floors on the 30 test episodes below 0.9: a robot whose 1000-episode rate is near
 0.9 (doorway: 96 %, cluttered: 94 %, corridor_room: 97 %) would fail 0.9 on another CPU's
 rounding now and then. The corridor robot succeeds in 81.8 % of 1000 (it falls short of the
-95 % aimed at); 30 episodes at that rate fall below 0.6 with probability about 0.1 %."""
-MIN_VALIDATION = {"hyp2nav-e128-corridor": 0.8}
-"""Validation success floors below 0.9: the corridor robot, shipped short of its aim (0.82)."""
+95 % aimed at); 30 episodes at that rate fall below 0.6 with probability about 0.1 %. The robot
+trained on all four obstacle scenarios plays 10 episodes of each (40 in all); at its 200-episode
+rates (96.5, 95.5, 96.5 and 62.5 %, 88 % pooled) 40 fall below 0.7 with probability under 0.1 %."""
+MIN_VALIDATION = {"hyp2nav-e128-corridor": 0.8, "hyp2nav-e2-obstacles": 0.8}
+"""Validation success floors below 0.9: the corridor robot, shipped short of its aim (0.82), and
+the robot for all four obstacle scenarios, whose validation pools them, corridor included (0.865)."""
 SHIPPED = [n for n in EXPECTED if n in pretrained.available()]
 
 
@@ -51,7 +56,10 @@ def test_a_shipped_robot_is_small_and_describes_itself(name):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_a_shipped_robot_still_navigates(name):
-    """30 test episodes of its own scenario: a broken loader or a changed environment shows here."""
-    s = evaluate(pretrained.load(name), pretrained.manifest(name)["scenario"], None, 30,
-                 progress=False)["summary"]
-    assert s["success_rate"] >= MIN_SUCCESS.get(name, 0.9), s
+    """30 test episodes of its own scenario (10 of each, for a robot trained on several): a broken
+    loader or a changed environment shows here."""
+    robot, scenarios = pretrained.load(name), pretrained.manifest(name)["scenario"].split("+")
+    summaries = [evaluate(robot, sc, None, 30 if len(scenarios) == 1 else 10, progress=False)["summary"]
+                 for sc in scenarios]
+    wins = sum(round(s["success_rate"] * s["episodes"]) for s in summaries)
+    assert wins / sum(s["episodes"] for s in summaries) >= MIN_SUCCESS.get(name, 0.9), summaries
