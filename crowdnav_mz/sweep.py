@@ -228,8 +228,10 @@ def _tune_trainable(config: dict[str, Any]) -> None:
     tune.report({"success_rate": result["success_rate"], "name": result["name"]})
 
 
-def run(sweep: Sweep, cpus_per_trial: int = 1, retries: int = 2, verbose: int = 1) -> list[dict]:
-    """Run (or go on with) the sweep on the Ray session this process holds; the trials' results."""
+def run(sweep: Sweep, cpus_per_trial: int = 1, retries: int = 2,
+        verbose: int = 1) -> tuple[list[dict[str, Any]], list[str]]:
+    """Run (or go on with) the sweep on the Ray session this process holds: the results of the
+    trials that finished, and the names of those that did not."""
     from ray import tune
 
     sweep.out.mkdir(parents=True, exist_ok=True)
