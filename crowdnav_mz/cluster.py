@@ -48,6 +48,26 @@ def import_ray():
     return ray
 
 
+def add_ray_options(parser: Any, default: str | None = None, what: str = "the blocks of episodes") -> None:
+    """Add ``--ray [ADDRESS]`` and ``--ray-cpus N`` to an argparse parser (``default``: the
+    address when ``--ray`` is not given; None leaves Ray out)."""
+    parser.add_argument("--ray", nargs="?", const=LOCAL, default=default, metavar="ADDRESS",
+                        help=f"run {what} on Ray: alone, on a local Ray instance; with auto or"
+                             " ray://host:port, on that cluster"
+                             + (f" (default {default})" if default else ""))
+    parser.add_argument("--ray-cpus", type=int, default=None,
+                        help="with a local Ray instance: its CPUs (default: all)")
+
+
+def ray_option_error(ray: str | None, ray_cpus: int | None, workers: int = 1) -> str | None:
+    """What is wrong with a command's ``--ray`` / ``--ray-cpus`` / ``--workers``, or None."""
+    if ray is not None and workers > 1:
+        return "--ray and --workers > 1 do not combine: Ray places the blocks itself"
+    if ray_cpus is not None and ray != LOCAL:
+        return "--ray-cpus sizes a local Ray instance: give it with --ray alone"
+    return None
+
+
 def check_address(address: str | None) -> str | None:
     """``None`` for a local instance, else the address as given; an empty one is refused."""
     if address is None or address == LOCAL:

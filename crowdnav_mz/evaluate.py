@@ -47,6 +47,7 @@ import argparse
 
 from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.cluster import add_ray_options, ray_option_error, ray_session
 from crowdnav_mz.evaluation import (episode_trajectory, evaluate, format_summary, format_table,
                                     make_robot, run_episodes)
 from crowdnav_mz.files import write_atomically, write_json_atomic
@@ -97,12 +98,7 @@ def main(argv: list[str] | None = None) -> int:
                         " one, and more threads only wait on each other)")
     p.add_argument("--workers", type=int, default=1,
                    help="processes that run blocks of episodes (same results for any number)")
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run the blocks of episodes as Ray tasks: alone, on a local Ray instance;"
-                        " with auto or ray://host:port, on that cluster (same results as"
-                        " --workers 1)")
-    p.add_argument("--ray-cpus", type=int, default=None,
-                   help="with --ray alone: CPUs of the local Ray instance (default: all)")
+    add_ray_options(p, what="the blocks of episodes (the records of --workers 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.first_seed < 0:
@@ -115,12 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
-    if args.ray is not None and args.workers > 1:
-        p.error("--ray and --workers > 1 do not combine: Ray places the blocks itself")
+    if ray_option_error(args.ray, args.ray_cpus, args.workers):
+        p.error(ray_option_error(args.ray, args.ray_cpus, args.workers))
     if args.ray is not None and args.compile:
         p.error("--compile and --ray do not combine (a compiled robot stays in its process)")
-    if args.ray_cpus is not None and args.ray != "local":
-        p.error("--ray-cpus sizes a local Ray instance: give it with --ray alone")
     if sum(x is not None and x is not False for x in (args.robot, args.checkpoint, args.pretrained,
                                                       args.paper_tables or None)) > 1:
         p.error("give one of --robot, --checkpoint, --pretrained and --paper-tables")
@@ -135,8 +129,6 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--markdown applies to --paper-tables")
     if args.ray is None:
         return _main(p, args)
-    from crowdnav_mz.cluster import ray_session
-
     try:
         with ray_session(args.ray, args.ray_cpus):
             return _main(p, args)

@@ -130,9 +130,8 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             from crowdnav_mz import cluster
 
             with cluster.ray_session(ray):
-                size = max(1, min(25, -(-episodes // (4 * cluster.cluster_cpus()))))
-                calls = [(scenario, humans, split, overrides, seeds[k:k + size], crowd_cost)
-                         for k in range(0, episodes, size)]
+                calls = [(scenario, humans, split, overrides, b, crowd_cost)
+                         for b in _blocks(seeds, cluster.cluster_cpus())]
                 cluster.run_tasks(_run_block_of, calls, _describe_block(name, humans),
                                   done=lambda i, recs: done(recs), shared={"robot": robot})
         elif workers == 1:
@@ -149,8 +148,7 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             from concurrent.futures import ProcessPoolExecutor
 
             _check_picklable(robot)
-            size = max(1, min(25, -(-episodes // (4 * workers))))
-            blocks = [seeds[k:k + size] for k in range(0, episodes, size)]
+            blocks = _blocks(seeds, workers)
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
                 futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, b,
@@ -161,6 +159,12 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         if bar is not None:
             bar.close()
     return records
+
+
+def _blocks(seeds: list[int], parallel: int) -> list[list[int]]:
+    """The seeds in blocks of at most 25, about four per worker (or Ray CPU)."""
+    size = max(1, min(25, -(-len(seeds) // (4 * parallel))))
+    return [seeds[k:k + size] for k in range(0, len(seeds), size)]
 
 
 def _check_picklable(robot: Any) -> None:

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.cluster import add_ray_options, ray_option_error, ray_session
 
 GEOMETRY_COLORS = {"hyperbolic": "tab:blue", "Euclidean": "tab:red"}
 """Bar colours of the geometries (matplotlib's named colours), in the legend's order."""
@@ -172,11 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--episodes", type=int, default=1000, help="test episodes per robot")
     e.add_argument("--first-seed", type=int, default=0, help="first test seed")
     e.add_argument("--workers", type=int, default=1, help="evaluation processes")
-    e.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run the episodes as Ray tasks: alone, on a local Ray instance; with auto"
-                        " or ray://host:port, on that cluster (same results as --workers 1)")
-    e.add_argument("--ray-cpus", type=int, default=None,
-                   help="with --ray alone: CPUs of the local Ray instance (default: all)")
+    add_ray_options(e, what="the episodes (the records of --workers 1)")
     e.add_argument("--compile", action="store_true",
                    help="run each planner through torch.compile (faster decisions after a short compile)")
     e.add_argument("--out", default="embedding_study.png", help="bar chart PNG")
@@ -191,14 +188,10 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(1)
-        if a.ray is not None and a.workers > 1:
-            raise ValueError("--ray and --workers > 1 do not combine: Ray places the blocks itself")
-        if a.ray_cpus is not None and a.ray != "local":
-            raise ValueError("--ray-cpus sizes a local Ray instance: give it with --ray alone")
+        if ray_option_error(a.ray, a.ray_cpus, a.workers):
+            raise ValueError(ray_option_error(a.ray, a.ray_cpus, a.workers))
         with contextlib.ExitStack() as stack:
             if a.ray is not None:
-                from crowdnav_mz.cluster import ray_session
-
                 stack.enter_context(ray_session(a.ray, a.ray_cpus))
             rows = embedding_study(a.robots, a.scenario, a.episodes, a.first_seed, a.workers,
                                    progress=not a.no_progress, compile=a.compile, ray=a.ray)

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.cluster import LOCAL, add_ray_options, ray_option_error, ray_session
 from crowdnav_mz.files import write_atomically, write_json_atomic
 
 PROG = "python -m crowdnav_mz.sweep"
@@ -317,17 +318,15 @@ def main(argv: list[str] | None = None) -> int:
                         " 1000; 0: report the best validation success instead)")
     p.add_argument("--cpus-per-trial", type=int, default=1, help="Ray CPUs each trial takes")
     p.add_argument("--retries", type=int, default=2, help="times a failed trial is run again")
-    p.add_argument("--ray", nargs="?", const="local", default="local", metavar="ADDRESS",
-                   help="the Ray cluster: local (default, an instance on this machine), auto or"
-                        " ray://host:port")
-    p.add_argument("--ray-cpus", type=int, default=None,
-                   help="with a local Ray instance: its CPUs (default: all)")
+    add_ray_options(p, default=LOCAL, what="the trials")
     args, fixed = p.parse_known_args(argv)
     try:
         if args.cpus_per_trial < 1:
             raise ValueError(f"--cpus-per-trial must be a positive integer, got {args.cpus_per_trial}")
         if args.retries < 0:
             raise ValueError(f"--retries must be >= 0, got {args.retries}")
+        if ray_option_error(args.ray, args.ray_cpus):
+            raise ValueError(ray_option_error(args.ray, args.ray_cpus))
         grid = list(args.grid)
         if args.agent is not None:
             if "," in args.agent:
@@ -338,8 +337,6 @@ def main(argv: list[str] | None = None) -> int:
         scenario = _fixed_value(fixed, "--scenario") or "complex"
         out = args.out or f"runs/sweep-{scenario.replace(',', '+')}"
         sweep = build(out, parse_seeds(args.seeds), axes, fixed, args.test_episodes)
-        from crowdnav_mz.cluster import ray_session
-
         print(f"sweep: {len(sweep.trials)} trials in {sweep.out}", file=sys.stderr)
         with ray_session(args.ray, args.ray_cpus):
             results, missing = run(sweep, args.cpus_per_trial, args.retries)
