@@ -20,6 +20,10 @@ from crowdnav_mz.spaces import (GX, GY, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY, HU
                                 W_AHEAD, W_BACK, W_DX, W_DY, W_MASK, W_PX, W_PY, WALL_DIM)
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_GAP_WINDOW = 1e-9
+"""How far above a human's smallest sqrt-estimated gap (m) :func:`advance` still computes the
+exact hypot gap: far more than the estimate's error (a few ulps of metres), far less than any
+real difference."""
 
 
 @_jit
@@ -86,15 +90,36 @@ def advance(pos, vel, radius, dt, new_pos, d_robot, h_gap):
                                       vel[a, 0] - vel[0, 0], vel[a, 1] - vel[0, 1], dt) \
             - radius[0] - radius[a]
         h_gap[i] = np.inf
+    # The gaps are hypot distances minus the radii. A cheap sqrt pass finds, for each human,
+    # the pairs within _GAP_WINDOW of its smallest gap (sqrt and hypot differ by a few ulps, far
+    # less), and only those get the hypot: the minimum is the same number as over all pairs.
+    approx = np.empty((n, n))
+    best = np.full(n, np.inf)
     for i in range(n):
         a = i + 1
         for j in range(i + 1, n):
             b = j + 1
+            dx = new_pos[b, 0] - new_pos[a, 0]
+            dy = new_pos[b, 1] - new_pos[a, 1]
+            g = math.sqrt(dx * dx + dy * dy) - radius[a] - radius[b]
+            approx[i, j] = g
+            if g < best[i]:
+                best[i] = g
+            if g < best[j]:
+                best[j] = g
+    for i in range(n):
+        a = i + 1
+        for j in range(i + 1, n):
+            near_i = approx[i, j] <= best[i] + _GAP_WINDOW
+            near_j = approx[i, j] <= best[j] + _GAP_WINDOW
+            if not (near_i or near_j):
+                continue
+            b = j + 1
             g = math.hypot(new_pos[b, 0] - new_pos[a, 0], new_pos[b, 1] - new_pos[a, 1]) \
                 - radius[a] - radius[b]
-            if g < h_gap[i]:
+            if near_i and g < h_gap[i]:
                 h_gap[i] = g
-            if g < h_gap[j]:
+            if near_j and g < h_gap[j]:
                 h_gap[j] = g
 
 
@@ -156,12 +181,20 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
         robot_obs[o + H_VY] = -vel[a, 0] * s + vel[a, 1] * c
         robot_obs[o + H_RADIUS_SUM] = radius[a] + radius[0]
 
+    # Centre distances, compared squared (the same order as the distances themselves), each
+    # pair once.
+    d2 = np.empty((n + 1, n + 1))
+    for a in range(n + 1):
+        d2[a, a] = 0.0
+        for b in range(a + 1, n + 1):
+            dx = pos[b, 0] - pos[a, 0]
+            dy = pos[b, 1] - pos[a, 1]
+            d2[a, b] = d2[b, a] = dx * dx + dy * dy
     dist = np.empty(n + 1)
     order = np.empty(n + 1, dtype=np.int64)
     for i in range(n):
         a = i + 1
         row = human_obs[i]
-        row[:] = 0.0
         row[PX] = pos[a, 0]
         row[PY] = pos[a, 1]
         row[VX] = vel[a, 0]
@@ -175,7 +208,7 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
         for b in range(n + 1):
             if b == a or (b == 0 and not robot_visible):
                 continue
-            d = math.hypot(pos[b, 0] - pos[a, 0], pos[b, 1] - pos[a, 1])
+            d = d2[a, b]
             k = m
             while k > 0 and dist[k - 1] > d:
                 dist[k] = dist[k - 1]
@@ -194,6 +227,8 @@ def observe(pos, vel, radius, robot_heading, robot_goal, human_goals, human_v_pr
             row[o + N_RADIUS] = radius[b]
             row[o + N_IS_ROBOT] = 1.0 if b == 0 else 0.0
             row[o + N_MASK] = 1.0
+        for j in range(SELF_DIM + NEIGHBOR_DIM * m, row.shape[0]):
+            row[j] = 0.0                          # padding slots
 
 
 @_jit
@@ -413,3 +448,275 @@ def human_rewards(h_goal_before, h_goal_after, radius, h_gap, d_robot, reach_cou
             r += w_collision
         rewards[i] = r
         reach_count[i] = reach_count[i] + 1 if within else 0
+
+
+@_jit
+def _point_segment_distance(px, py, ax, ay, bx, by):
+    ex, ey = bx - ax, by - ay
+    len2 = ex * ex + ey * ey
+    t = 0.0
+    if len2 > 0.0:
+        t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / len2))
+    return math.hypot(px - ax - t * ex, py - ay - t * ey)
+
+
+@_jit
+def _orient(ax, ay, bx, by, cx, cy):
+    v = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    return 1 if v > 0.0 else (-1 if v < 0.0 else 0)
+
+
+@_jit
+def segment_segment_distance(ax, ay, bx, by, cx, cy, dx, dy):
+    """Smallest distance between the segments ``a–b`` and ``c–d`` (0 when they cross or touch)."""
+    o1 = _orient(ax, ay, bx, by, cx, cy)
+    o2 = _orient(ax, ay, bx, by, dx, dy)
+    o3 = _orient(cx, cy, dx, dy, ax, ay)
+    o4 = _orient(cx, cy, dx, dy, bx, by)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return 0.0
+    return min(min(_point_segment_distance(ax, ay, cx, cy, dx, dy),
+                   _point_segment_distance(bx, by, cx, cy, dx, dy)),
+               min(_point_segment_distance(cx, cy, ax, ay, bx, by),
+                   _point_segment_distance(dx, dy, ax, ay, bx, by)))
+
+
+@_jit
+def swept_wall_contact(x0, y0, x1, y1, radius, walls, closed):
+    """Whether a circle of ``radius`` moving straight from ``(x0, y0)`` to ``(x1, y1)`` touches an
+    obstacle: its path comes closer than ``radius`` to an edge of ``walls`` ``(k, 4)``, or it ends
+    overlapping one (:func:`signed_wall_distance` below ``radius``: a circle inside a polygon)."""
+    if walls.shape[0] == 0:
+        return False
+    if signed_wall_distance(x1, y1, walls, closed) - radius < 0.0:
+        return True
+    for e in range(walls.shape[0]):
+        if segment_segment_distance(x0, y0, x1, y1, walls[e, 0], walls[e, 1], walls[e, 2],
+                                    walls[e, 3]) < radius:
+            return True
+    return False
+
+
+# --------------------------------------------------------------------------------------------
+# Many worlds at once (crowdnav_mz.batched): K worlds of one scenario, arrays with a leading
+# world axis, one compiled call per phase of the step. Each world runs the single-world
+# kernels above in the order the ParallelEnv calls them, so its numbers are the same to the bit;
+# the worlds are independent, so splitting them across threads changes nothing.
+# --------------------------------------------------------------------------------------------
+
+_pjit = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
+
+KIN_UNICYCLE, KIN_HOLONOMIC, KIN_VELOCITY = 0, 1, 2
+EVENT_RUNNING, EVENT_SUCCESS, EVENT_COLLISION, EVENT_TIMEOUT = 0, 1, 2, 3
+HIT_NONE, HIT_OBSTACLE = -1, -2
+"""``hit`` codes of :func:`step_worlds`: no collision, an obstacle (``>= 0``: that human)."""
+
+
+@_jit
+def pairwise_sum(a):
+    """``a.sum()`` as numpy computes it for a contiguous float64 vector (its pairwise summation:
+    sequential below 8 elements, eight interleaved partial sums up to 128, halves beyond), so a
+    compiled kernel adds up the same bits as the ParallelEnv's ``np.sum``."""
+    n = a.shape[0]
+    if n < 8:
+        r = 0.0
+        for i in range(n):
+            r += a[i]
+        return r
+    if n <= 128:
+        r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+        r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+        i = 8
+        end = n - n % 8
+        while i < end:
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(a[:n2]) + pairwise_sum(a[n2:])
+
+
+@_pjit
+def step_worlds(active, kinematics, action_index, action_velocity, angle_table, speed_table,
+                robot_v_pref, pos, prev_pos, vel, heading, radius, robot_goal, human_goals,
+                human_v_pref, human_vel, dt, walls, closed, weights, reach_count, step_count,
+                max_steps, goal_reach_steps, non_stop, gens, goal_circle, goal_noise,
+                goal_clearance, goal_margin, max_tries,
+                r_reward, h_reward, event, hit, d_min, progress, limited, goal_reached, collided):
+    """One step of every world ``k`` with ``active[k]``: the ParallelEnv's step from the
+    commanded actions to the rewards and the non-stop humans' new goals (drawn from world
+    ``k``'s generator ``gens[k]`` by :func:`new_goal` with the goal circle, noise, clearance,
+    each human's wall margin ``goal_margin`` and ``max_tries``), without the observations.
+
+    Inputs per world: the robot's action (``action_index[k]`` for the unicycle and holonomic
+    tables ``angle_table``/``speed_table``, ``action_velocity[k]`` in the observation frame for
+    ``kinematics == KIN_VELOCITY``) and the humans' checked velocities ``human_vel[k]`` ``(n, 2)``
+    (limited to ``human_v_pref[k]`` here). State arrays (``pos``, ``prev_pos``, ``vel``,
+    ``heading``, ``reach_count``, ``step_count``) advance in place. ``weights``: success,
+    collision, progress and discomfort weights and the discomfort distance.
+
+    Outputs per world: the robot's reward, each human's reward, the event code
+    (``EVENT_*``), ``hit`` (``HIT_NONE``, ``HIT_OBSTACLE`` or the human collided with), the
+    closest surface distance to a human during the step, the progress to the goal, whether the
+    robot's velocity was speed-limited, and each human's first arrival and collision flags.
+    """
+    n_worlds = pos.shape[0]
+    n = pos.shape[1] - 1
+    w_success, w_collision, w_progress, w_discomfort, disc_dist = \
+        weights[0], weights[1], weights[2], weights[3], weights[4]
+    robot_radius_all = radius[:, 0]
+    for k in numba.prange(n_worlds):
+        if not active[k]:
+            continue
+        h0 = heading[k, 0]
+        lim = False
+        if kinematics == KIN_VELOCITY:
+            rot = math.atan2(robot_goal[1] - pos[k, 0, 1], robot_goal[0] - pos[k, 0, 0])
+            c, s = math.cos(rot), math.sin(rot)
+            ax, ay = action_velocity[k, 0], action_velocity[k, 1]
+            vx0 = ax * c - ay * s
+            vy0 = ax * s + ay * c
+            speed = math.hypot(vx0, vy0)
+            lim = speed > robot_v_pref
+            if lim:
+                f = robot_v_pref / speed
+                vx0 *= f
+                vy0 *= f
+            if speed > 0:
+                h0 = math.atan2(vy0, vx0)
+        else:
+            idx = action_index[k]
+            speed = speed_table[idx]
+            if kinematics == KIN_UNICYCLE:
+                h0 = (h0 + angle_table[idx] + math.pi) % (2 * math.pi) - math.pi
+                direction = h0
+            else:
+                direction = angle_table[idx]
+                if speed > 0:
+                    h0 = direction
+            vx0 = speed * math.cos(direction)
+            vy0 = speed * math.sin(direction)
+        v = np.empty((n + 1, 2))
+        v[0, 0] = vx0
+        v[0, 1] = vy0
+        for i in range(n):
+            v[i + 1, 0] = human_vel[k, i, 0]
+            v[i + 1, 1] = human_vel[k, i, 1]
+        limit_speed(v[1:], human_v_pref[k])
+        heading[k, 0] = h0
+        new = np.empty((n + 1, 2))
+        d_h = np.empty(n)
+        gap = np.empty(n)
+        advance(pos[k], v, radius[k], dt, new, d_h, gap)
+        for a in range(n + 1):
+            prev_pos[k, a, 0] = pos[k, a, 0]
+            prev_pos[k, a, 1] = pos[k, a, 1]
+            pos[k, a, 0] = new[a, 0]
+            pos[k, a, 1] = new[a, 1]
+            vel[k, a, 0] = v[a, 0]
+            vel[k, a, 1] = v[a, 1]
+        hgb = np.empty(n)
+        hga = np.empty(n)
+        dgb, dga = goal_distances(prev_pos[k], pos[k], robot_goal, human_goals[k], hgb, hga)
+        step_count[k] += 1
+
+        k_min = -1
+        dm = np.inf
+        for i in range(n):                 # np.argmin: the first of equal minima
+            if k_min < 0 or d_h[i] < dm:
+                k_min = i
+                dm = d_h[i]
+        who = HIT_NONE
+        if n and dm < 0.0:
+            who = k_min
+        elif walls.shape[0] and swept_wall_contact(prev_pos[k, 0, 0], prev_pos[k, 0, 1],
+                                                   pos[k, 0, 0], pos[k, 0, 1],
+                                                   robot_radius_all[k], walls, closed):
+            who = HIT_OBSTACLE
+        if who != HIT_NONE:
+            ev, terminal = EVENT_COLLISION, w_collision
+        elif dga < robot_radius_all[k]:
+            ev, terminal = EVENT_SUCCESS, w_success
+        else:
+            ev, terminal = (EVENT_TIMEOUT if step_count[k] >= max_steps else EVENT_RUNNING), 0.0
+        prog = dgb - dga
+        disc = 0.0
+        if n:
+            close = np.empty(n)
+            for i in range(n):
+                close[i] = min(d_h[i] - disc_dist, 0.0)
+            disc = pairwise_sum(close)
+        r_reward[k] = terminal + w_progress * prog + w_discomfort * disc
+        event[k] = ev
+        hit[k] = who
+        d_min[k] = dm
+        progress[k] = prog
+        limited[k] = lim
+        if n:
+            human_rewards(hgb, hga, radius[k, 1:], gap, d_h, reach_count[k], w_progress,
+                          w_success, w_collision, h_reward[k], goal_reached[k])
+            for i in range(n):
+                collided[k, i] = gap[i] < 0.0 or d_h[i] < 0.0
+            if non_stop:
+                for i in range(n):           # the ParallelEnv's renewals, in human order
+                    if reach_count[k, i] >= goal_reach_steps:
+                        gx, gy = new_goal(gens[k], i, human_goals[k], robot_goal, goal_circle,
+                                          goal_noise, goal_clearance, max_tries, walls, closed,
+                                          goal_margin[i])
+                        human_goals[k, i, 0] = gx
+                        human_goals[k, i, 1] = gy
+                        vel[k, i + 1, 0] = 0.0
+                        vel[k, i + 1, 1] = 0.0
+                        reach_count[k, i] = 0
+
+
+@_pjit
+def observe_worlds(mask, pos, vel, heading, radius, robot_goal, human_goals, human_v_pref,
+                   robot_v_pref, robot_visible, walls, outward, wall_range_m, n_wall_nodes,
+                   robot_obs, human_obs):
+    """Both observation layouts of every world ``k`` with ``mask[k]`` (:func:`observe`, then
+    the robot's ``n_wall_nodes`` wall nodes, :func:`robot_wall_nodes`) into ``robot_obs[k]``
+    and ``human_obs[k]``."""
+    n_worlds = pos.shape[0]
+    n = pos.shape[1] - 1
+    base = ROBOT_DIM + HUMAN_DIM * n
+    for k in numba.prange(n_worlds):
+        if not mask[k]:
+            continue
+        observe(pos[k], vel[k], radius[k], heading[k, 0], robot_goal, human_goals[k],
+                human_v_pref[k], robot_v_pref, robot_visible, robot_obs[k], human_obs[k])
+        if n_wall_nodes:
+            px, py = pos[k, 0, 0], pos[k, 0, 1]
+            rot = math.atan2(robot_goal[1] - py, robot_goal[0] - px)
+            nodes = np.empty((n_wall_nodes, WALL_DIM))
+            scratch = np.empty(walls.shape[0])
+            robot_wall_nodes(px, py, rot, walls, outward, wall_range_m, nodes, scratch)
+            for j in range(n_wall_nodes):
+                for c in range(WALL_DIM):
+                    robot_obs[k, base + WALL_DIM * j + c] = nodes[j, c]
+
+
+@_pjit
+def spawn_worlds(mask, gens, rule, radius, circle_radius, noise, square_width, square_height,
+                 robot_radius, robot_start, robot_goal, clearance, max_tries, walls, closed,
+                 starts, goals, failed):
+    """:func:`spawn` for every world ``k`` with ``mask[k]``, from its generator ``gens[k]`` and
+    its humans' radii ``radius[k]``, into ``starts[k]`` / ``goals[k]``; ``failed[k]``: -1 or the
+    first human that could not be placed."""
+    for k in numba.prange(mask.shape[0]):
+        if mask[k]:
+            failed[k] = spawn(gens[k], rule, radius[k], circle_radius, noise, square_width,
+                              square_height, robot_radius, robot_start, robot_goal, clearance,
+                              max_tries, walls, closed, starts[k], goals[k])

@@ -691,11 +691,12 @@ def _check_capacity(s: Scenario) -> None:
 
 
 # ---------------------------------------------------------------------------------------- spawning
-def spawn_humans(s: Scenario, rng: np.random.Generator, radii: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def spawn_humans(s: Scenario, rng: np.random.Generator, radii: np.ndarray | None = None,
+                 tables: SpawnTables | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Draw every human's start and goal ``(n, 2)`` by the scenario's spawn rules (the compiled
     rejection sampler :func:`crowdnav_mz._kernels.spawn`), for the humans' ``radii`` of the
-    episode (default: the scenario's fixed radii).
+    episode (default: the scenario's fixed radii). ``tables``: :func:`spawn_tables` of ``s``,
+    computed once by a caller that spawns often (the batched world).
 
     Raises :class:`ScenarioError` naming the group when rejection sampling cannot place a human.
     """
@@ -704,46 +705,68 @@ def spawn_humans(s: Scenario, rng: np.random.Generator, radii: np.ndarray | None
     n = s.n_humans
     starts = np.zeros((n, 2))
     goals = np.zeros((n, 2))
-    arrays = _spawn_arrays(s)
+    t = tables if tables is not None else spawn_tables(s)
+    arrays = t.arrays
     if radii is not None:
         arrays = (arrays[0], np.asarray(radii, dtype=np.float64), *arrays[2:])
-    failed = _kernels.spawn(rng, *arrays, float(s.robot.radius_m),
-                            np.array(s.robot.start, dtype=np.float64),
-                            np.array(s.robot.goal, dtype=np.float64),
-                            float(s.crowd.spawn_clearance_m), MAX_SPAWN_TRIES, s.wall_segments(),
-                            s.wall_closed(), starts, goals)
+    failed = _kernels.spawn(rng, *arrays, t.robot_radius, t.robot_start, t.robot_goal,
+                            float(s.crowd.spawn_clearance_m), MAX_SPAWN_TRIES, t.walls, t.closed,
+                            starts, goals)
     if failed >= 0:
-        gi = int(np.searchsorted(np.cumsum([g.count for g in s.humans]), failed, side="right"))
-        raise ScenarioError(f"humans[{gi}]: could not place human {failed} ({s.humans[gi].spawn}"
-                            f" spawn) at least {s.crowd.spawn_clearance_m} m from the others after"
-                            f" {MAX_SPAWN_TRIES} tries; lower humans[{gi}].count or"
-                            " crowd.spawn_clearance_m")
+        raise spawn_failure(s, failed)
     return starts, goals
 
 
-def _spawn_arrays(s: Scenario) -> tuple[np.ndarray, ...]:
-    """Per-human spawn parameters as arrays: rule code, radius, circle radius, noise, width."""
+def spawn_failure(s: Scenario, failed: int) -> ScenarioError:
+    """The error for a spawn in which human ``failed`` could not be placed."""
+    gi = int(np.searchsorted(np.cumsum([g.count for g in s.humans]), failed, side="right"))
+    return ScenarioError(f"humans[{gi}]: could not place human {failed} ({s.humans[gi].spawn}"
+                         f" spawn) at least {s.crowd.spawn_clearance_m} m from the others after"
+                         f" {MAX_SPAWN_TRIES} tries; lower humans[{gi}].count or"
+                         " crowd.spawn_clearance_m")
+
+
+@dataclass(frozen=True)
+class SpawnTables:
+    """A scenario's spawn and goal-renewal parameters as the compiled samplers take them."""
+
+    arrays: tuple[np.ndarray, ...]   # per human: rule code, radius, circle radius, noise, width, height
+    robot_radius: float
+    robot_start: np.ndarray
+    robot_goal: np.ndarray
+    walls: np.ndarray
+    closed: np.ndarray
+
+
+def spawn_tables(s: Scenario) -> SpawnTables:
+    """The :class:`SpawnTables` of ``s``."""
     def per_human(attr: str) -> np.ndarray:
         return np.array([getattr(g, attr) for g in s.humans for _ in range(g.count)], dtype=np.float64)
 
     rule = np.array([SPAWN_RULES.index(r) for r in s.human_spawn_rules()], dtype=np.int64)
-    return (rule, s.human_radii(), per_human("circle_radius_m"), per_human("noise_m"),
-            per_human("square_width_m"), per_human("height_m"))
+    arrays = (rule, s.human_radii(), per_human("circle_radius_m"), per_human("noise_m"),
+              per_human("square_width_m"), per_human("height_m"))
+    return SpawnTables(arrays=arrays, robot_radius=float(s.robot.radius_m),
+                       robot_start=np.array(s.robot.start, dtype=np.float64),
+                       robot_goal=np.array(s.robot.goal, dtype=np.float64),
+                       walls=s.wall_segments(), closed=s.wall_closed())
 
 
 def draw_new_goal(s: Scenario, rng: np.random.Generator, human: int, goals: np.ndarray,
-                  robot_goal: np.ndarray) -> np.ndarray:
+                  robot_goal: np.ndarray, tables: SpawnTables | None = None) -> np.ndarray:
     """A non-stop human's next goal: on the crowd's goal circle with the same noise, at least
     ``new_goal_clearance_m`` from every other current goal (the robot's included).
 
     Falls back to the last draw if no clear point is found in ``MAX_SPAWN_TRIES`` tries (a goal
     is a target, not a body, so an overlap there cannot cause a collision by itself).
+    ``tables``: :func:`spawn_tables` of ``s``, for a caller that renews goals often.
     """
     from crowdnav_mz import _kernels
 
     c = s.crowd
-    margin = float(s.human_radii()[human]) + c.spawn_clearance_m
+    t = tables if tables is not None else spawn_tables(s)
+    margin = float(t.arrays[1][human]) + c.spawn_clearance_m
     gx, gy = _kernels.new_goal(rng, int(human), goals, robot_goal, c.new_goal_circle_radius_m,
                                c.new_goal_noise_m, c.new_goal_clearance_m, MAX_SPAWN_TRIES,
-                               s.wall_segments(), s.wall_closed(), margin)
+                               t.walls, t.closed, margin)
     return np.array([gx, gy])

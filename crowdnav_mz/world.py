@@ -25,12 +25,12 @@ contact with it and a circle in a U-shaped polygon's opening is not.
 Wall contact has one path for every agent, robot and humans alike: the humans' wall contact
 (:mod:`crowdnav_mz.human_env`) is an end-of-step :meth:`World.obstacle_gaps` below 0; the
 robot's obstacle collision (:mod:`crowdnav_mz.env`) is :meth:`World.obstacle_contact_during_step`,
-contact at any time during the step.
+contact at any time during the step (the compiled swept-circle test
+:func:`crowdnav_mz._kernels.swept_wall_contact`, which the batched world makes too).
 
-The pymunk :class:`pymunk.Space` mirrors that state for geometric queries — swept circles over
-the step and ray casts. Its kinematic bodies are synchronised from the arrays lazily, the first
-time a query needs them after a step, so a world without queries (the benchmark crowds have no
-obstacles) pays nothing for pymunk on its hot path. The arrays are the single source of truth.
+The pymunk :class:`pymunk.Space` mirrors that state for geometric queries (ray casts). Its
+kinematic bodies are synchronised from the arrays lazily, the first time a query needs them after
+a step, so a world without queries pays nothing for pymunk on its hot path. The arrays are the single source of truth.
 
 Units: metres, seconds, radians.
 """
@@ -48,7 +48,6 @@ from crowdnav_mz.spaces import DEFAULT_TIME_STEP_S
 
 AGENT_CATEGORY = 0b01
 OBSTACLE_CATEGORY = 0b10
-_OBSTACLES_ONLY = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
 
 
 class World:
@@ -229,19 +228,18 @@ class World:
     def obstacle_contact_during_step(self, agents: int | Sequence[int]) -> bool | np.ndarray:
         """Whether each of ``agents`` (one index: a bool; a sequence: a bool array) touched an
         obstacle during the last step: its circle, swept from its previous to its current
-        position, meets an edge (pymunk segment query with the agent's radius against the edge
-        segments), or it ends overlapping an obstacle (:meth:`obstacle_gaps` below 0: a sweep
-        that meets no edge stays wholly inside or wholly outside each polygon)."""
+        position, comes closer than its radius to an edge, or it ends overlapping an obstacle
+        (:meth:`obstacle_gaps` below 0: a sweep that meets no edge stays wholly inside or wholly
+        outside each polygon) — :func:`crowdnav_mz._kernels.swept_wall_contact`, the test the
+        batched world (:mod:`crowdnav_mz.batched`) makes too."""
         single = np.ndim(agents) == 0
         idx = np.atleast_1d(np.asarray(agents, dtype=np.int64))
         contact = np.zeros(len(idx), dtype=bool)
         if self.obstacle_shapes:
-            contact = self.obstacle_gaps(idx) < 0.0
+            p0, p1, r = self.prev_position, self.position, self.radius
             for k, a in enumerate(idx.tolist()):
-                if not contact[k]:
-                    contact[k] = self.space.segment_query_first(
-                        tuple(self.prev_position[a]), tuple(self.position[a]),
-                        float(self.radius[a]), _OBSTACLES_ONLY) is not None
+                contact[k] = _kernels.swept_wall_contact(p0[a, 0], p0[a, 1], p1[a, 0], p1[a, 1],
+                                                         r[a], self.walls, self.wall_polygon)
         return bool(contact[0]) if single else contact
 
     def ray_cast(self, origin: Sequence[float], angles: np.ndarray, max_range_m: float,

@@ -98,8 +98,8 @@ from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_RADIUS, N_VX, N_VY
                                 PY, RADIUS, SELF_DIM, V_PREF, VX, VY, CrowdSpec)
 
 from .base import HumanPolicy, real_param
-from .orca_obstacles import (LINE_DX, LINE_DY, LINE_PX, LINE_PY, RVO_EPSILON, build_obstacles,
-                             obstacle_lines_for)
+from .orca_obstacles import (LINE_DX, LINE_DY, LINE_PX, LINE_PY, RVO_EPSILON, Obstacles,
+                             build_obstacles, obstacle_lines_for)
 
 __all__ = ["RVO_EPSILON", "ORCA", "orca_step", "orca_from_obs", "orca_from_obs_obstacles",
            "agent_new_velocity", "select_neighbors", "agent_orca_lines", "linear_program1",
@@ -515,6 +515,37 @@ def orca_from_obs_obstacles(obs, time_step, neighbor_dist, max_neighbors, time_h
     return out
 
 
+PARALLEL_ROWS = 256
+"""Stacked observations of at least this many rows (a batched world's crowd) are split into
+blocks of :data:`_BLOCK_ROWS` run on numba's threads (:func:`orca_from_obs_blocks`); each row's
+velocity is the same either way."""
+_BLOCK_ROWS = 64
+_NONE_I = np.empty(0, dtype=np.int64)
+_NO_OBSTACLES = Obstacles(point=np.empty((0, 2)), unit_dir=np.empty((0, 2)), next=_NONE_I,
+                          prev=_NONE_I, convex=np.empty(0, dtype=np.bool_), node_obstacle=_NONE_I,
+                          node_left=_NONE_I, node_right=_NONE_I, root=-1)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def orca_from_obs_blocks(obs, time_step, neighbor_dist, max_neighbors, time_horizon,
+                         radius_margin, safety_space, max_speed_override, time_horizon_obst,
+                         o_point, o_unit, o_next, o_prev, o_convex, node_obstacle, node_left,
+                         node_right, root):
+    """:func:`orca_from_obs_obstacles` on blocks of :data:`_BLOCK_ROWS` rows across numba's
+    threads (every row is computed alone, so the result does not depend on the split)."""
+    m = obs.shape[0]
+    out = np.empty((m, 2), dtype=np.float64)
+    n_blocks = (m + _BLOCK_ROWS - 1) // _BLOCK_ROWS
+    for blk in numba.prange(n_blocks):
+        lo = blk * _BLOCK_ROWS
+        hi = min(m, lo + _BLOCK_ROWS)
+        out[lo:hi] = orca_from_obs_obstacles(
+            obs[lo:hi], time_step, neighbor_dist, max_neighbors, time_horizon, radius_margin,
+            safety_space, max_speed_override, time_horizon_obst, o_point, o_unit, o_next, o_prev,
+            o_convex, node_obstacle, node_left, node_right, root)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # The policy class
 # --------------------------------------------------------------------------------------------
@@ -594,6 +625,13 @@ class ORCA(HumanPolicy):
                     else f"(m, {SELF_DIM} + {NEIGHBOR_DIM}*K)")
             raise ValueError(f"ORCA.act expects human observations of shape {want}, got {shape}")
         ob = self._obstacles
+        if shape[0] >= PARALLEL_ROWS and numba.get_num_threads() > 1:
+            o = ob if ob is not None else _NO_OBSTACLES
+            return orca_from_obs_blocks(
+                obs, dt, self.neighbor_dist_m, self.kernel_max_neighbors, self.time_horizon_s,
+                self.radius_margin_m, self.safety_space_m, self.kernel_max_speed,
+                self.time_horizon_obst_s, o.point, o.unit_dir, o.next, o.prev, o.convex,
+                o.node_obstacle, o.node_left, o.node_right, o.root)
         if ob is None:
             return orca_from_obs(obs, dt, self.neighbor_dist_m, self.kernel_max_neighbors,
                                  self.time_horizon_s, self.radius_margin_m, self.safety_space_m,
