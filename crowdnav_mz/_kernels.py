@@ -553,8 +553,9 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
                 robot_v_pref, pos, prev_pos, vel, heading, radius, robot_goal, human_goals,
                 human_v_pref, human_vel, dt, walls, closed, weights, reach_count, step_count,
                 max_steps, goal_reach_steps, non_stop, gens, goal_circle, goal_noise,
-                goal_clearance, goal_margin, max_tries,
-                r_reward, h_reward, event, hit, d_min, progress, limited, goal_reached, collided):
+                goal_clearance, goal_margin, max_tries, robot_in, stays,
+                r_reward, h_reward, event, hit, d_min, progress, limited, goal_reached, collided,
+                robot_gap, human_gap, wall_gap):
     """One step of every world ``k`` with ``active[k]``: the ParallelEnv's step from the
     commanded actions to the rewards and the non-stop humans' new goals (drawn from world
     ``k``'s generator ``gens[k]`` by :func:`new_goal` with the goal circle, noise, clearance,
@@ -567,10 +568,18 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
     ``heading``, ``reach_count``, ``step_count``) advance in place. ``weights``: success,
     collision, progress and discomfort weights and the discomfort distance.
 
+    ``robot_in[k]``: the robot is still in its episode (with ``stays``, the ParallelEnv's
+    ``episode_end="time_limit"``, a robot that succeeds or collides leaves it, ``robot_in[k]``
+    turns false, and from then on it stands still and only the time limit ends the world's
+    episode).
+
     Outputs per world: the robot's reward, each human's reward, the event code
     (``EVENT_*``), ``hit`` (``HIT_NONE``, ``HIT_OBSTACLE`` or the human collided with), the
     closest surface distance to a human during the step, the progress to the goal, whether the
-    robot's velocity was speed-limited, and each human's first arrival and collision flags.
+    robot's velocity was speed-limited, each human's first arrival and collision flags, and per
+    human the closest approach to the robot during the step (``robot_gap``, the world's
+    ``robot_approach``), the end-of-step gap to the nearest other human (``human_gap``) and to
+    the nearest obstacle (``wall_gap``, :func:`wall_gaps`; inf without obstacles).
     """
     n_worlds = pos.shape[0]
     n = pos.shape[1] - 1
@@ -582,7 +591,10 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
             continue
         h0 = heading[k, 0]
         lim = False
-        if kinematics == KIN_VELOCITY:
+        here = robot_in[k]
+        if not here:
+            vx0 = vy0 = 0.0
+        elif kinematics == KIN_VELOCITY:
             rot = math.atan2(robot_goal[1] - pos[k, 0, 1], robot_goal[0] - pos[k, 0, 0])
             c, s = math.cos(rot), math.sin(rot)
             ax, ay = action_velocity[k, 0], action_velocity[k, 1]
@@ -639,7 +651,9 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
                 k_min = i
                 dm = d_h[i]
         who = HIT_NONE
-        if n and dm < 0.0:
+        if not here:
+            pass
+        elif n and dm < 0.0:
             who = k_min
         elif walls.shape[0] and swept_wall_contact(prev_pos[k, 0, 0], prev_pos[k, 0, 1],
                                                    pos[k, 0, 0], pos[k, 0, 1],
@@ -647,7 +661,7 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
             who = HIT_OBSTACLE
         if who != HIT_NONE:
             ev, terminal = EVENT_COLLISION, w_collision
-        elif dga < robot_radius_all[k]:
+        elif here and dga < robot_radius_all[k]:
             ev, terminal = EVENT_SUCCESS, w_success
         else:
             ev, terminal = (EVENT_TIMEOUT if step_count[k] >= max_steps else EVENT_RUNNING), 0.0
@@ -658,7 +672,10 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
             for i in range(n):
                 close[i] = min(d_h[i] - disc_dist, 0.0)
             disc = pairwise_sum(close)
-        r_reward[k] = terminal + w_progress * prog + w_discomfort * disc
+        if here:
+            r_reward[k] = terminal + w_progress * prog + w_discomfort * disc
+            if stays and ev != EVENT_RUNNING and ev != EVENT_TIMEOUT:
+                robot_in[k] = False
         event[k] = ev
         hit[k] = who
         d_min[k] = dm
@@ -669,6 +686,12 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
                           w_success, w_collision, h_reward[k], goal_reached[k])
             for i in range(n):
                 collided[k, i] = gap[i] < 0.0 or d_h[i] < 0.0
+                robot_gap[k, i] = d_h[i]
+                human_gap[k, i] = gap[i]
+                wall_gap[k, i] = np.inf
+                if walls.shape[0]:
+                    wall_gap[k, i] = signed_wall_distance(pos[k, i + 1, 0], pos[k, i + 1, 1],
+                                                          walls, closed) - radius[k, i + 1]
             if non_stop:
                 for i in range(n):           # the ParallelEnv's renewals, in human order
                     if reach_count[k, i] >= goal_reach_steps:

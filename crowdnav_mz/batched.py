@@ -27,8 +27,12 @@ Rewards, terminations, infos
 ParallelEnv's formulas), the robot's ``event`` (:data:`EVENTS`), ``terminated`` (success or
 collision) and ``truncated`` (the time limit), and the ParallelEnv's infos as arrays: ``time_s``,
 ``min_distance_m``, ``progress_m``, ``hit`` (``-1`` none, ``-2`` an obstacle, ``i >= 0``
-``human_i``), ``speed_limited``, and per human ``goal_reached`` and ``collided``. The episode
-ends for every agent of a world with its robot's (``episode_end="robot"``).
+``human_i``), ``speed_limited``, and per human ``goal_reached`` and ``collided`` (and the
+distances behind them: ``robot_gap``, ``human_gap``, ``wall_gap``). By default the episode ends
+for every agent of a world with its robot's (``episode_end="robot"``); with
+``episode_end="time_limit"`` a robot that succeeds or collides leaves (``terminated`` on that
+step, then ``robot_in`` false: it stands where it stopped, its actions ignored) and the humans
+walk on until the time limit, as in the ParallelEnv.
 
 Resets
 ------
@@ -57,7 +61,7 @@ import numba
 import numpy as np
 
 from crowdnav_mz import _kernels as _k
-from crowdnav_mz.env import SPEED_TOLERANCE, SPLITS, velocity_action
+from crowdnav_mz.env import EPISODE_ENDS, SPEED_TOLERANCE, SPLITS, velocity_action
 from crowdnav_mz.scenario import (MAX_SPAWN_TRIES, Scenario, load_scenario, spawn_failure,
                                   spawn_tables)
 from crowdnav_mz.spaces import (N_ACTIONS, CrowdSpec, holonomic_actions, human_obs_dim,
@@ -90,6 +94,10 @@ class BatchStep:
     speed_limited: np.ndarray    # (K,) bool
     goal_reached: np.ndarray     # (K, n) bool
     collided: np.ndarray         # (K, n) bool
+    robot_gap: np.ndarray        # (K, n): each human's closest approach to the robot (m)
+    human_gap: np.ndarray        # (K, n): end-of-step gap to the nearest other human (m)
+    wall_gap: np.ndarray         # (K, n): end-of-step gap to the nearest obstacle (m; inf: none)
+    robot_was_in: np.ndarray     # (K,) bool: the robot was in its episode for this step
     active: np.ndarray           # (K,) bool: the world stepped (False: idle, its row is stale)
     ended: np.ndarray            # (E,) int64: the worlds whose episode ended in this step
     final_robot_obs: np.ndarray  # (E, robot_obs_dim): their ending observations
@@ -98,24 +106,28 @@ class BatchStep:
 
     @property
     def done(self) -> np.ndarray:
-        """``terminated | truncated``."""
-        return self.terminated | self.truncated
+        """The worlds whose episode ended in this step (with ``episode_end="time_limit"``, a
+        robot's success or collision does not end it)."""
+        done = np.zeros(len(self.active), dtype=bool)
+        done[self.ended] = True
+        return done
 
 
 class BatchedCrowdEnv:
     """``K`` worlds of one scenario stepped together (module docstring: spaces, rewards, resets).
 
     ``BatchedCrowdEnv("complex", num_worlds=64, split="test", threads=2, autoreset=True,
-    draw_crowd_seeds=False, copy=True, **overrides)``: the scenario by name, path or
-    :class:`~crowdnav_mz.scenario.Scenario`, with ``table__key=value`` overrides as for the
-    ParallelEnv. ``threads``: how many threads the compiled passes split the worlds over.
+    draw_crowd_seeds=False, copy=True, episode_end="robot", **overrides)``: the scenario by
+    name, path or :class:`~crowdnav_mz.scenario.Scenario`, with ``table__key=value`` overrides
+    as for the ParallelEnv. ``threads``: how many threads the compiled passes split the worlds over.
     ``copy=False``: :meth:`step` returns the env's own observation buffers
     (:attr:`robot_obs`, :attr:`human_obs`), which the next step overwrites.
     """
 
     def __init__(self, scenario: str | Scenario = "complex", num_worlds: int = 64, *,
                  split: str = "train", threads: int = 1, autoreset: bool = True,
-                 draw_crowd_seeds: bool = False, copy: bool = True, **overrides: Any) -> None:
+                 draw_crowd_seeds: bool = False, copy: bool = True, episode_end: str = "robot",
+                 **overrides: Any) -> None:
         if isinstance(num_worlds, bool) or not isinstance(num_worlds, (int, np.integer)) \
                 or num_worlds < 1:
             raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
@@ -125,6 +137,10 @@ class BatchedCrowdEnv:
         self.split = split
         self.autoreset = bool(autoreset)
         self.copy = bool(copy)
+        if episode_end not in EPISODE_ENDS:
+            raise ValueError(f"episode_end must be one of {', '.join(map(repr, EPISODE_ENDS))},"
+                             f" got {episode_end!r}")
+        self.episode_end = episode_end
         self.draw_crowd_seeds = bool(draw_crowd_seeds)
         self.scenario = s = load_scenario(scenario, **overrides)
         self.num_worlds = K = int(num_worlds)
@@ -166,6 +182,9 @@ class BatchedCrowdEnv:
         self.reach_count = np.zeros((K, n), dtype=np.int64)
         self.step_count = np.zeros(K, dtype=np.int64)
         self.active = np.zeros(K, dtype=bool)
+        self.robot_in = np.zeros(K, dtype=bool)
+        """Whether each world's robot is still in its episode (``episode_end="time_limit"``: a
+        robot that succeeded or collided stands still where it stopped until the time limit)."""
         self.crowd_seeds = np.zeros(K, dtype=np.int64)
         """The seed each world's current episode drew for its crowd (``draw_crowd_seeds``)."""
         self.episode_seeds = np.full(K, -1, dtype=np.int64)
@@ -270,9 +289,26 @@ class BatchedCrowdEnv:
         self.reach_count[mask] = 0
         self.step_count[mask] = 0
         self.active[mask] = True
+        self.robot_in[mask] = True
         if self.draw_crowd_seeds:
             for k in idx:
                 self.crowd_seeds[k] = int(self._rngs[k].integers(2**63))
+        self._observe(mask)
+
+    def place_robot(self, worlds: Iterable[int], position: Sequence[float]) -> None:
+        """Put the robot of each of ``worlds`` at ``position`` (world frame, m), at rest, as the
+        ParallelEnv's ``set_state(robot_position=…, robot_velocity=(0, 0))`` does (their
+        observations are updated)."""
+        mask = np.zeros(self.num_worlds, dtype=bool)
+        for w in worlds:
+            mask[_check_world(w, self.num_worlds)] = True
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"position must be a finite (x, y), got {position!r}")
+        self.position[mask, 0] = p
+        self.velocity[mask, 0] = 0.0
+        self.prev_position[mask] = self.position[mask]
+        self.reach_count[mask] = 0
         self._observe(mask)
 
     def deactivate(self, worlds: Iterable[int]) -> None:
@@ -299,7 +335,7 @@ class BatchedCrowdEnv:
         active = self.active.copy() if worlds is None else self.active & worlds
         if not active.any():
             raise RuntimeError("step() with no active world: call reset() first")
-        index, vel_action = self._robot_actions(robot_actions, active)
+        index, vel_action = self._robot_actions(robot_actions, active & self.robot_in)
         human_vel = self._human_velocities(human_velocities, active)
         r_reward = np.zeros(K)
         h_reward = np.zeros((K, n))
@@ -310,6 +346,11 @@ class BatchedCrowdEnv:
         limited = np.zeros(K, dtype=np.bool_)
         goal_reached = np.zeros((K, n), dtype=np.bool_)
         collided = np.zeros((K, n), dtype=np.bool_)
+        robot_gap = np.full((K, n), np.inf)
+        human_gap = np.full((K, n), np.inf)
+        wall_gap = np.full((K, n), np.inf)
+        robot_was_in = self.robot_in.copy()
+        stays = self.episode_end == "time_limit"
         s = self.scenario
         with using_threads(self.threads):
             _k.step_worlds(active, _KINEMATICS[self.kinematics], index, vel_action, self._angle,
@@ -319,12 +360,14 @@ class BatchedCrowdEnv:
                            float(self.dt), self.walls, self.wall_polygon, self._weights,
                            self.reach_count, self.step_count, s.max_steps,
                            s.crowd.goal_reach_steps, s.crowd.non_stop, self._gens, *self._renewal,
-                           r_reward, h_reward, event, hit, d_min, progress, limited, goal_reached,
-                           collided)
+                           self.robot_in, stays, r_reward, h_reward, event, hit, d_min, progress,
+                           limited, goal_reached, collided, robot_gap, human_gap, wall_gap)
             self._observe(active)
-        done = active & (event != _k.EVENT_RUNNING)
         terminated = active & ((event == _k.EVENT_SUCCESS) | (event == _k.EVENT_COLLISION))
         truncated = active & (event == _k.EVENT_TIMEOUT)
+        left = terminated & stays                 # the robot leaves; the humans walk on
+        done = active & (event != _k.EVENT_RUNNING) & ~left
+        self.velocity[left, 0] = 0.0
         time_s = self.step_count * self.dt
         ended = np.flatnonzero(done)
         final_robot = self.robot_obs[ended]
@@ -340,7 +383,9 @@ class BatchedCrowdEnv:
                          human_reward=h_reward, event=event, terminated=terminated,
                          truncated=truncated, time_s=time_s, min_distance_m=d_min,
                          progress_m=progress, hit=hit, speed_limited=limited,
-                         goal_reached=goal_reached, collided=collided, active=active,
+                         goal_reached=goal_reached, collided=collided, robot_gap=robot_gap,
+                         human_gap=human_gap, wall_gap=wall_gap, robot_was_in=robot_was_in,
+                         active=active,
                          ended=ended, final_robot_obs=final_robot, final_human_obs=final_human,
                          reset=reset)
 

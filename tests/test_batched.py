@@ -99,6 +99,53 @@ def test_batched_randomised_humans_equal_parallel_envs(scenario_file):
     assert _compare_with_parallel_envs(path, 3, 150) >= 1
 
 
+@pytest.mark.parametrize("scenario", ["doorway", "complex"])
+def test_time_limit_episodes_equal_parallel_envs(scenario):
+    """episode_end="time_limit": the robot leaves at its success or collision and stands still,
+    the humans walk on to the time limit — the ParallelEnv's episodes, with the distances the
+    crowd's env reads (robot approach, human gaps, wall gaps)."""
+    k = 3
+    batch = BatchedCrowdEnv(scenario, k, split="val", episode_end="time_limit")
+    crowd = _crowd(batch)
+    batch.reset(seed=2)
+    envs = [CrowdNavParallelEnv(scenario, split="val", episode_end="time_limit") for _ in range(k)]
+    for i, e in enumerate(envs):
+        e.reset(seed=2 + i)
+    rng = np.random.default_rng(4)
+    n = batch.n_humans
+    left = 0
+    straight = 1 + 5 * 8 + 4              # no turn, full speed: the robot heads for its goal
+    for t in range(2 * batch.max_steps):
+        acts = np.where(rng.random(k) < 0.8, straight, rng.integers(0, 81, k))
+        hv = np.asarray(crowd.act(batch.human_obs.reshape(k * n, -1))).reshape(k, n, 2)
+        was_in = batch.robot_in.copy()
+        res = batch.step(acts, hv)
+        for i, e in enumerate(envs):
+            a = dict(zip(e.human_agents, hv[i]))
+            if ROBOT in e.agents:
+                a[ROBOT] = acts[i]
+            assert (ROBOT in e.agents) == was_in[i]
+            o, r, term, trunc, info = e.step(a)
+            w = e.world
+            assert np.array_equal(w.position, batch.position[i] if not res.reset[i]
+                                  else w.position)
+            assert [r[h] for h in e.human_agents] == res.human_reward[i].tolist()
+            assert np.array_equal(w.robot_approach, res.robot_gap[i])
+            assert np.array_equal(w.human_gap, res.human_gap[i])
+            assert np.array_equal(w.obstacle_gaps(slice(1, None)), res.wall_gap[i])
+            if ROBOT in r:
+                assert r[ROBOT] == res.robot_reward[i]
+                assert term[ROBOT] == res.terminated[i]
+                left += bool(term[ROBOT])
+            if not e.agents:
+                assert res.done[i] and res.reset[i]
+                e.reset()
+            else:
+                assert not res.done[i]
+                assert np.array_equal(e.human_obs_array, res.human_obs[i])
+    assert left >= 1
+
+
 @pytest.mark.skipif(THREADS < 2, reason="needs two numba threads")
 def test_thread_count_does_not_change_results():
     """64 worlds (640 human rows: ORCA splits them across threads too) on one and two threads."""
