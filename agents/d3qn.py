@@ -208,6 +208,21 @@ class ReplayBuffer:
         return buf
 
 
+PLAN_ROW_MULTIPLE = 32
+"""Rows of every tensor in :meth:`D3QNLearner.plan_blocks` come in multiples of this. Measured
+on this machine with torch's AVX-512, AVX2 and default kernels and MKL held to AVX2: with 32 (or
+64, 96) every decision's values are the same bits in any batch; with 16 or 48 some rows of the
+hyperbolic head still move by an ulp (a reduction over short rows works in chunks of 32 rows)."""
+
+
+def _pad_rows(x: Tensor) -> Tensor:
+    """``x`` with its last row repeated up to a multiple of :data:`PLAN_ROW_MULTIPLE` rows."""
+    extra = -x.shape[0] % PLAN_ROW_MULTIPLE
+    if not extra:
+        return x
+    return torch.cat([x, x[-1:].expand(extra, *x.shape[1:])])
+
+
 def _compiled(fn, owner: Any, slot: str, options: dict | None = None):
     """``torch.compile(fn)`` (with inductor ``options``) that, if compiling fails on its first
     call (a dynamo/inductor error, a C++ compiler error or a missing compiler), warns, puts the
@@ -324,6 +339,39 @@ class D3QNLearner:
     @torch.inference_mode()
     def _plan_eager(self, obs: Tensor) -> Tensor:
         return self._plan(obs)
+
+    @torch.inference_mode()
+    def plan_blocks(self, obs: Tensor) -> Tensor:
+        """:meth:`plan`'s decisions, computed so that a decision does not depend on how many are
+        planned together, and with the look-ahead only where it counts.
+
+        Two network passes instead of one: the Q values of the observations pick each one's
+        top ``planning_width`` actions, and only those actions' next states are predicted and
+        valued (the others' scores are never read, so the decisions are :meth:`plan`'s). Every
+        tensor of the passes has a multiple of :data:`PLAN_ROW_MULTIPLE` rows (the last row is
+        repeated to fill): torch's vectorised loops treat the last elements of a tensor
+        differently from the rest (a transcendental function's tail goes through its scalar
+        path, and some reductions over short rows work in chunks of rows), so without that the same
+        observation gets values a few ulps apart in a batch of 1 and of 64; with it each row's
+        values are equal to the bit for any batch, and batched evaluation (:func:`crowdnav_mz.evaluation.run_episodes` ``batch``)
+        plays the episodes it plays one by one. The robot agent (:class:`D3QNRobot`) acts with
+        it."""
+        b = obs.shape[0]
+        w = self.train_config.planning_width
+        q = self.q(_pad_rows(obs))[:b]                                       # (B, 81)
+        top = q.topk(w, dim=-1).indices                                      # (B, w)
+        humans_next = self.predictor(_pad_rows(obs))[:b]                     # (B, n, 5)
+        a = top.reshape(-1)
+        obs_a = _pad_rows(obs.repeat_interleave(w, 0))
+        hn_a = _pad_rows(humans_next.repeat_interleave(w, 0))
+        a_pad = _pad_rows(a)
+        nxt = self.lookahead.next_observation(obs_a, a_pad, hn_a)
+        r, done = self.lookahead.estimate_reward(obs_a, a_pad, hn_a)
+        q_next = self.q(nxt).max(-1).values[:b * w].reshape(b, w)
+        r, done = r[:b * w].reshape(b, w), done[:b * w].reshape(b, w)
+        score = (r + self.gamma_bar * (~done) * q_next + q.gather(1, top)) / 2
+        best = score.argmax(-1)
+        return top.gather(1, best[:, None]).squeeze(1)
 
     def _plan(self, obs: Tensor) -> Tensor:
         """Depth-1 planning. The look-ahead states of all 81 actions go through the Q network in
@@ -609,8 +657,25 @@ class D3QNRobot:
     def reset(self, seed: int | None = None) -> None:
         """The planner is deterministic; nothing to reset."""
 
+    @property
+    def acts_on_batches(self) -> bool:
+        """Whether ``act`` takes a batch of observations ``(B, D)`` with each decision the one it
+        would be alone (:meth:`D3QNLearner.plan_blocks`), so that one agent can drive many
+        episodes at once: yes, unless the learner is compiled (``evaluate --compile``), whose
+        robot acts with the compiled one-pass planner, one observation at a time."""
+        return not self.learner.compiled
+
     def act(self, obs: np.ndarray) -> int | np.ndarray:
+        """The planned action for one observation ``(D,)``, or actions ``(B,)`` for a batch
+        (:meth:`D3QNLearner.plan_blocks`; a compiled learner: :meth:`D3QNLearner.plan`)."""
         single = np.ndim(obs) == 1
         x = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)
-        a = self.learner.plan(x).numpy()
+        planner = self.learner.plan if self.learner.compiled else self.learner.plan_blocks
+        a = planner(x).numpy()
         return int(a[0]) if single else a
+
+    def act_while_training(self, obs: np.ndarray) -> int:
+        """The training loop's greedy action for one observation: :meth:`D3QNLearner.plan`, the
+        one-pass planner, as training has always acted (compiled with ``--compile``). It
+        follows :meth:`act`'s rule; the two differ only in the last bits of their values."""
+        return int(self.learner.plan(torch.as_tensor(obs[None], dtype=torch.float32))[0])

@@ -21,6 +21,14 @@ local Ray instance of ``--ray-cpus`` CPUs (default: all of this machine's); with
 (``--ray auto``, ``--ray ray://host:port``), on that cluster. The per-episode records are those
 of ``--workers 1``, in the same order; a failed task is reported and run again.
 
+A trained robot plays ``--batch`` episodes at once (default 64) in a batched world
+(:mod:`crowdnav_mz.batched`): one planner call per step for all of them, each decision the one it
+would be alone (:meth:`crowdnav_mz.agents.d3qn.D3QNLearner.plan_blocks`), so the per-episode
+records are those of ``--batch 1`` for any batch; with ``--workers`` or ``--ray`` every block
+is played that way. Robots that act on one observation at a time (the ORCA robot, plug-ins)
+and ``--crowd-cost`` play one episode at a time, and so does a robot loaded with ``--compile``
+(the one-pass planner through torch.compile, the way these commands ran before batching).
+
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
@@ -48,8 +56,8 @@ import argparse
 from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 from crowdnav_mz.cluster import add_ray_options, ray_option_error, ray_session
-from crowdnav_mz.evaluation import (episode_trajectory, evaluate, format_summary, format_table,
-                                    make_robot, run_episodes)
+from crowdnav_mz.evaluation import (DEFAULT_BATCH, episode_trajectory, evaluate, format_summary,
+                                    format_table, make_robot, run_episodes)
 from crowdnav_mz.files import write_atomically, write_json_atomic
 
 __all__ = ["episode_trajectory", "evaluate", "main", "make_robot", "run_episodes"]
@@ -91,13 +99,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default=None, help="write the metrics as JSON to this path")
     p.add_argument("--per-episode", action="store_true", help="include per-episode records in --json")
     p.add_argument("--compile", action="store_true",
-                   help="with --checkpoint: run the planner through torch.compile (about 3x faster"
-                        " decisions after a one-off compile of ten seconds or so)")
+                   help="with --checkpoint: play one episode at a time with the planner run"
+                        " through torch.compile (about 3x faster decisions than one by one"
+                        " without it, after a one-off compile of ten seconds or so; batched"
+                        " play, the default, is faster still)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch CPU threads of a trained robot (default 1: a decision is a batch of"
                         " one, and more threads only wait on each other)")
     p.add_argument("--workers", type=int, default=1,
                    help="processes that run blocks of episodes (same results for any number)")
+    p.add_argument("--batch", type=int, default=None,
+                   help="episodes a trained robot plays at once in a batched world, one planner"
+                        f" call per step for all (default {DEFAULT_BATCH}; 1: one by one; same"
+                        " results for any number)")
     add_ray_options(p, what="the blocks of episodes (the records of --workers 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
@@ -109,6 +123,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--workers must be a positive integer, got {args.workers}")
     if args.compile and args.workers > 1:
         p.error("--compile and --workers > 1 do not combine (a compiled robot stays in its process)")
+    if args.batch is not None and args.batch < 1:
+        p.error(f"--batch must be a positive integer, got {args.batch}")
+    if args.compile and args.batch is not None and args.batch > 1:
+        p.error("--compile plays one episode at a time (the compiled planner takes one"
+                " observation); leave out --batch")
     if args.threads < 1:
         p.error(f"--threads must be a positive integer, got {args.threads}")
     if ray_option_error(args.ray, args.ray_cpus, args.workers):
@@ -160,7 +179,8 @@ def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         overrides = {"robot__visible": True} if args.robot_visible else {}
         results = [evaluate(robot, args.scenario, c, args.episodes, args.first_seed,
                             progress=not args.no_progress, workers=args.workers,
-                            crowd_cost=args.crowd_cost, ray=args.ray, **overrides)
+                            crowd_cost=args.crowd_cost, ray=args.ray, batch=args.batch,
+                            **overrides)
                    for c in crowds]
         if len(results) == 1:
             print(format_summary(results[0]["summary"]))
@@ -190,7 +210,8 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
                 " --pretrained NAME --humans … for other crowds")
     try:
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
-                            progress=not args.no_progress, scenarios=scenarios, ray=args.ray)
+                            progress=not args.no_progress, scenarios=scenarios, ray=args.ray,
+                            batch=args.batch)
         print(format_tables(rows))
         if args.markdown:
             text = format_tables(rows, markdown=True) + "\n"

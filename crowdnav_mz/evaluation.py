@@ -87,8 +87,13 @@ def robot_mix(names: str | list[str]) -> list[Any]:
 def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
                  first_seed: int = 0, split: str = "test", progress: bool = True,
                  workers: int = 1, crowd_cost: bool = False, ray: str | None = None,
-                 **overrides: Any) -> list[metrics.EpisodeRecord]:
+                 batch: int | None = None, **overrides: Any) -> list[metrics.EpisodeRecord]:
     """Run ``episodes`` episodes of ``robot`` (seeds ``first_seed …``) and return their records.
+
+    ``batch`` episodes are played at once in a batched world (:func:`batch_size`: by default
+    :data:`DEFAULT_BATCH` for a robot that acts on batches, such as a trained D3QN robot, else
+    one by one; ``batch=1`` forces one by one). The records are the same for any ``batch``
+    (tested); batching only makes them faster.
 
     ``crowd_cost`` also runs each seed without the robot and records, per human, the robot's
     cost to it (``EpisodeRecord.crowd_cost``, see :func:`crowd_cost`).
@@ -111,6 +116,7 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
         raise ValueError("--ray and --workers > 1 do not combine: Ray places the blocks itself")
     seeds = list(range(first_seed, first_seed + episodes))
     name = load_scenario(scenario, **overrides).name
+    b = batch_size(robot, batch, crowd_cost)
     bar = progress_bar(episodes, progress, f"eval {name}")
     counts = {e: 0 for e in metrics.EVENTS}
     records: list[metrics.EpisodeRecord] = []
@@ -130,10 +136,14 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             from crowdnav_mz import cluster
 
             with cluster.ray_session(ray):
-                calls = [(scenario, humans, split, overrides, b, crowd_cost)
-                         for b in _blocks(seeds, cluster.cluster_cpus())]
+                calls = [(scenario, humans, split, overrides, blk, crowd_cost, b)
+                         for blk in _blocks(seeds, cluster.cluster_cpus(), b)]
                 cluster.run_tasks(_run_block_of, calls, _describe_block(name, humans),
                                   done=lambda i, recs: done(recs), shared={"robot": robot})
+        elif workers == 1 and b > 1:
+            _run_batched(robot, scenario, humans, split, overrides, seeds, b,
+                         on_episode=lambda rec: done([rec]))
+            records.sort(key=lambda rec: rec.seed)
         elif workers == 1:
             env, without = _episode_envs(robot, scenario, humans, split, overrides, crowd_cost)
             try:
@@ -148,11 +158,11 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
             from concurrent.futures import ProcessPoolExecutor
 
             _check_picklable(robot)
-            blocks = _blocks(seeds, workers)
+            blocks = _blocks(seeds, workers, b)
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, b,
-                                       crowd_cost) for b in blocks]
+                futures = [pool.submit(_run_block, robot, scenario, humans, split, overrides, blk,
+                                       crowd_cost, b) for blk in blocks]
                 for f in futures:                      # in seed order
                     done(f.result())
     finally:
@@ -161,9 +171,10 @@ def run_episodes(robot: Any, scenario: Any = "complex", humans: Any = None, epis
     return records
 
 
-def _blocks(seeds: list[int], parallel: int) -> list[list[int]]:
-    """The seeds in blocks of at most 25, about four per worker (or Ray CPU)."""
-    size = max(1, min(25, -(-len(seeds) // (4 * parallel))))
+def _blocks(seeds: list[int], parallel: int, batch: int = 1) -> list[list[int]]:
+    """The seeds in blocks of at most 25 (or ``batch``, when more), about four per worker (or
+    Ray CPU)."""
+    size = max(1, min(max(25, batch), -(-len(seeds) // (4 * parallel))))
     return [seeds[k:k + size] for k in range(0, len(seeds), size)]
 
 
@@ -244,6 +255,113 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int,
                                  crowd_cost=cost,
                                  collided_with=None if hit is None else
                                  ("obstacle" if hit == "obstacle" else "human"))
+
+
+DEFAULT_BATCH = 64
+"""Episodes a robot that acts on batches (``acts_on_batches``) plays at once by default."""
+
+
+def batch_size(robot: Any, batch: int | None, crowd_cost: bool = False) -> int:
+    """How many episodes :func:`run_episodes` plays at once: ``batch`` if given (1: one by one),
+    else :data:`DEFAULT_BATCH` for a robot whose ``act`` takes a batch and decides each row as
+    it would alone (``acts_on_batches``), else 1. A robot without ``acts_on_batches`` and
+    ``crowd_cost`` (which replays every episode without the robot) play one by one."""
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
+    batchable = bool(getattr(robot, "acts_on_batches", False))
+    if batch is not None and batch > 1:
+        if not batchable:
+            raise ValueError(f"robot {_name(robot)} plays one episode at a time (it does not act"
+                             " on batches: acts_on_batches); leave out --batch")
+        if crowd_cost:
+            raise ValueError("--crowd-cost plays episodes one by one; leave out --batch")
+        return batch
+    if batch is None:
+        return DEFAULT_BATCH if batchable and not crowd_cost else 1
+    return 1
+
+
+def _run_batched(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
+                 seeds: list[int], batch: int, on_episode: Any = None
+                 ) -> list[metrics.EpisodeRecord]:
+    """The episodes of ``seeds`` played ``batch`` at a time in one batched world
+    (:class:`crowdnav_mz.batched.BatchedCrowdEnv`): each step, one ``robot.act`` call on the
+    running episodes' observations and one crowd ``act`` on all their humans. Every episode is
+    the one :func:`_run_episode` plays for its seed (tested): the world's episodes are the
+    ParallelEnv's, the crowd seed is drawn as ``RobotEnv`` draws it, and an ``acts_on_batches``
+    robot decides each row as it would alone. Records in seed order; ``on_episode(record)`` is
+    called as each episode ends."""
+    from crowdnav_mz import policies
+    from crowdnav_mz.batched import EVENTS, BatchedCrowdEnv, using_threads
+
+    overrides = dict(overrides)
+    kinematics = getattr(robot, "kinematics", None)
+    if kinematics is not None:
+        overrides.setdefault("robot__kinematics", kinematics)
+    K = min(batch, len(seeds))
+    env = BatchedCrowdEnv(scenario, K, split=split, autoreset=False, draw_crowd_seeds=True,
+                          copy=False, **overrides)
+    crowd = policies.make(humans if humans is not None else env.scenario.crowd.policy)
+    if hasattr(crowd, "bind"):
+        crowd.bind(env.crowd_spec())
+    if hasattr(robot, "bind"):
+        robot.bind(env)
+    n = env.n_humans
+    queue = list(reversed(seeds))
+    world_seed = np.full(K, -1, dtype=np.int64)
+    tracks: list[dict[str, list]] = [{} for _ in range(K)]
+
+    def start(worlds: list[int]) -> None:
+        chosen = [queue.pop() for _ in worlds]
+        env.reset_worlds(worlds, chosen)
+        for k, seed in zip(worlds, chosen):
+            crowd.reset(seed=int(env.crowd_seeds[k]))
+            robot.reset(seed)
+            world_seed[k] = seed
+            tracks[k] = {"rewards": [], "dmins": [], "pos": [env.position[k].copy()],
+                         "vel": [env.velocity[k].copy()]}
+
+    start(list(range(K)))
+    records: dict[int, metrics.EpisodeRecord] = {}
+    stand = np.zeros(2) if env.kinematics == "velocity" else 0
+    while env.active.any():
+        live = np.flatnonzero(env.active)
+        actions = (np.zeros((K, 2)) if env.kinematics == "velocity"
+                   else np.zeros(K, dtype=np.int64))
+        chosen = np.asarray(robot.act(env.robot_obs[live]))
+        actions[live] = chosen
+        actions[~env.active] = stand
+        with using_threads(env.threads):
+            hv = (np.asarray(crowd.act(env.human_obs.reshape(K * n, -1)), dtype=np.float64)
+                  .reshape(K, n, 2) if n else None)
+        res = env.step(actions, hv)
+        for k in live.tolist():
+            t = tracks[k]
+            t["rewards"].append(float(res.robot_reward[k]))
+            t["dmins"].append(float(res.min_distance_m[k]))
+            t["pos"].append(env.position[k].copy())
+            t["vel"].append(env.velocity[k].copy())
+        restart: list[int] = []
+        for k in res.ended.tolist():
+            t = tracks[k]
+            P, V = np.array(t["pos"]), np.array(t["vel"])
+            event = EVENTS[res.event[k]]
+            time_s = float(res.time_s[k])
+            r = env.radius[k]
+            social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:], r[0] + r[1:],
+                                            t["dmins"], env.dt, event, time_s)
+            hit = int(res.hit[k])
+            rec = metrics.EpisodeRecord(
+                seed=int(world_seed[k]), event=event, time_s=time_s, rewards=t["rewards"],
+                min_distances_m=t["dmins"], social=social,
+                collided_with=None if hit == -1 else "obstacle" if hit == -2 else "human")
+            records[rec.seed] = rec
+            if on_episode is not None:
+                on_episode(rec)
+            restart.append(k)
+        if restart and queue:
+            start(restart[:len(queue)])
+    return [records[s] for s in seeds]
 
 
 def _without_robot(env: RobotEnv, seed: int) -> np.ndarray:
@@ -384,10 +502,13 @@ def crowd_cost_summary(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
-               seeds: list[int], crowd_cost: bool = False) -> list[metrics.EpisodeRecord]:
+               seeds: list[int], crowd_cost: bool = False, batch: int = 1
+               ) -> list[metrics.EpisodeRecord]:
     """Worker side of :func:`run_episodes`: one block of seeds, one torch thread."""
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
+    if batch > 1:
+        return _run_batched(robot, scenario, humans, split, overrides, seeds, batch)
     env, without = _episode_envs(robot, scenario, humans, split, overrides, crowd_cost)
     try:
         return [_run_episode(env, robot, seed, without) for seed in seeds]
@@ -398,19 +519,22 @@ def _run_block(robot: Any, scenario: Any, humans: Any, split: str, overrides: di
 
 
 def _run_block_of(scenario: Any, humans: Any, split: str, overrides: dict, seeds: list[int],
-                  crowd_cost: bool, robot: Any) -> list[metrics.EpisodeRecord]:
+                  crowd_cost: bool, batch: int, robot: Any) -> list[metrics.EpisodeRecord]:
     """:func:`_run_block` with the robot passed by keyword (a Ray task's shared object)."""
-    return _run_block(robot, scenario, humans, split, overrides, seeds, crowd_cost)
+    return _run_block(robot, scenario, humans, split, overrides, seeds, crowd_cost, batch)
 
 
 def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
              first_seed: int = 0, progress: bool = True, workers: int = 1,
-             crowd_cost: bool = False, ray: str | None = None, **overrides: Any) -> dict[str, Any]:
+             crowd_cost: bool = False, ray: str | None = None, batch: int | None = None,
+             **overrides: Any) -> dict[str, Any]:
     """Run the episodes and summarise them (SPEC section 6); with ``crowd_cost`` the summary
-    also holds the robot's cost to the crowd (:func:`crowd_cost_summary`)."""
+    also holds the robot's cost to the crowd (:func:`crowd_cost_summary`). ``batch``: see
+    :func:`run_episodes`."""
     t0 = time.perf_counter()
     records = run_episodes(robot, scenario, humans, episodes, first_seed, progress=progress,
-                           workers=workers, crowd_cost=crowd_cost, ray=ray, **overrides)
+                           workers=workers, crowd_cost=crowd_cost, ray=ray, batch=batch,
+                           **overrides)
     s = load_scenario(scenario, **overrides)
     summary = metrics.summarize(records, metrics.step_discount(s.time_step_s, s.robot.v_pref_mps),
                                 s.reward.discomfort_dist_m)

@@ -54,10 +54,11 @@ PAPER: tuple[PaperRow, ...] = (
 
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
                  progress: bool = True, scenarios: list[str] | None = None,
-                 ray: str | None = None) -> list[dict[str, Any]]:
+                 ray: str | None = None, batch: int | None = None) -> list[dict[str, Any]]:
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
     paper's figures (``paper``) and ours (``ours``: the evaluation summary, or ``None`` with a
-    ``note``). ``ray``: run the episodes as Ray tasks (:func:`crowdnav_mz.evaluation.run_episodes`)."""
+    ``note``). ``ray``: run the episodes as Ray tasks; ``batch``: episodes a trained robot plays
+    at once (both :func:`crowdnav_mz.evaluation.run_episodes`)."""
     if scenarios is not None:
         unknown = sorted(set(scenarios) - set(SCENARIO_TITLES))
         if unknown:
@@ -84,7 +85,8 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
                 robot = (make_robot("orca") if row.robot == "orca"
                          else load_robot(pretrained=row.robot, compile=compile))
                 cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
-                                      progress=progress, workers=workers, ray=ray)["summary"]
+                                      progress=progress, workers=workers, ray=ray,
+                                      batch=None if row.robot == "orca" else batch)["summary"]
                 if row.robot != "orca":
                     m = shipped.manifest(row.robot)
                     cache[key].update(parameters=m["parameters"], trained_on=m["scenario"],

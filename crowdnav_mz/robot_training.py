@@ -310,7 +310,7 @@ def play_and_learn(env: Any, robot: Any, learner: Any, buffer: Any, rng: np.rand
         if eps > 0 and rng.random() < eps:
             action = int(rng.integers(N_ACTIONS))
         else:
-            action = robot.act(obs)
+            action = robot.act_while_training(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
         buffer.add(obs, action, reward, terminated or (terminal_timeouts and truncated), next_obs)
         ret += disc * reward
