@@ -1,11 +1,14 @@
 """Crowd training speed with and without a robot in the scene, side by side in one run.
 
 Rerun: ``python benchmarks/crowd_train_throughput.py [--scenario complex] [--num-envs 8]
-[--rollout 128] [--rounds 4] [--mixes none,orca+still+linear,orca+still+linear+hyp2nav-e2-complex]``
+[--rollout 128] [--rounds 4]
+[--mixes none,none-supersuit,orca+still+linear,orca+still+linear+hyp2nav-e2-complex]``
 
-For each robot mix (``none``: the robot parked out of sight, as the robot-blind crowd trains;
-otherwise robots joined by ``+``, one drawn per episode, visible to the humans) the script
-builds the vectorised crowd env :func:`crowdnav_mz.human_env.make_vec_env` and times full PPO
+For each robot mix (``none``: the robot parked out of sight, as the robot-blind crowd trains,
+on the batched crowd env; ``none-supersuit``: the same on the SuperSuit pipeline that
+``train_humans`` used before, which gives the same rows; otherwise robots joined by ``+``, one
+drawn per episode, visible to the humans, on SuperSuit) the script builds the vectorised crowd
+env :func:`crowdnav_mz.human_env.make_vec_env` and times full PPO
 updates as ``python -m crowdnav_mz.train_humans`` takes them — one rollout of ``--rollout``
 steps of ``--num-envs`` copies (:func:`crowdnav_mz.agents.ppo.collect`) and the PPO epochs
 (:func:`~crowdnav_mz.agents.ppo.ppo_update`), one torch thread. The mixes take turns, one update
@@ -39,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num-envs", type=int, default=8)
     p.add_argument("--rollout", type=int, default=128)
     p.add_argument("--rounds", type=int, default=4, help="timed rounds after the warm-up")
-    p.add_argument("--mixes", default="none,orca+still+linear,orca+still+linear+hyp2nav-e2-complex")
+    p.add_argument("--mixes", default="none,none-supersuit,orca+still+linear,"
+                                      "orca+still+linear+hyp2nav-e2-complex")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     mixes = a.mixes.split(",")
@@ -48,10 +52,12 @@ def main(argv: list[str] | None = None) -> int:
                         max_grad_norm=0.5)
     runs = {}
     for mix in mixes:
-        robots = None if mix == "none" else robot_mix(mix.split("+"))
+        robots = None if mix in ("none", "none-supersuit") else robot_mix(mix.split("+"))
         torch.manual_seed(0)
         net = CrowdPolicyNet()
-        runs[mix] = {"vec": make_vec_env(a.scenario, a.num_envs, 0, robots=robots), "net": net,
+        vec = make_vec_env(a.scenario, a.num_envs, 0, robots=robots,
+                           batched=mix == "none")
+        runs[mix] = {"vec": vec, "net": net,
                      "opt": torch.optim.Adam(net.parameters(), lr=3e-4, eps=1e-5),
                      "steps": 0, "rollout_s": 0.0, "update_s": 0.0}
     try:

@@ -48,7 +48,8 @@ class Options:
                                       " default complex)")
     updates: int = option(300, "PPO updates in total")
     num_envs: int = option(16, "environment copies (rows = copies × humans)")
-    num_cpus: int = option(0, "processes for the copies (0 or 1: in this process)")
+    num_cpus: int = option(0, "CPUs for the copies: numba threads of the batched env of a"
+                              " robot-blind crowd, processes with --robots (0 or 1: one)")
     rollout: int = option(128, "steps per rollout")
     epochs: int = option(4, "PPO epochs per update")
     minibatches: int = option(4, "minibatches per epoch")

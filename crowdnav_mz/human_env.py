@@ -89,6 +89,12 @@ behaviours are wrong for agents that leave mid-episode, so :func:`make_vec_env` 
   ``seed + p``, so with several processes copy 1 of process 0 and copy 0 of process 1 run the same
   episodes. :func:`reset_vec_env` seeds copy ``j`` (counted over all processes) with
   ``seed + j``, so the episodes are distinct and the same whatever the number of processes.
+
+The batched crowd env
+---------------------
+For a robot-blind crowd, :func:`make_vec_env` builds :class:`HumanVectorEnv` instead: the same
+rows, flags and infos as the SuperSuit pipeline to the bit, from one compiled step of all the
+copies (:mod:`crowdnav_mz.batched`) instead of a Python env per copy.
 """
 
 from __future__ import annotations
@@ -96,12 +102,15 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from crowdnav_mz.env import ROBOT, SPLITS, CrowdNavParallelEnv, velocity_action
+from crowdnav_mz.batched import BatchedCrowdEnv
+from crowdnav_mz.env import ROBOT, SPEED_TOLERANCE, SPLITS, CrowdNavParallelEnv, velocity_action
 from crowdnav_mz.spaces import STOP_ACTION, CrowdSpec
 
 PARKED_ROBOT = (1.0e4, 1.0e4)
@@ -373,24 +382,177 @@ class KeepLeftAgents(BaseParallelWrapper):
 
 
 def make_vec_env(scenario: Any = "complex", num_envs: int = 8, num_cpus: int = 0,
-                 split: str = "train", **kwargs: Any):
+                 split: str = "train", batched: bool | None = None, **kwargs: Any):
     """``num_envs`` copies of :class:`HumanCrowdEnv` as one gymnasium vector env whose rows are
-    humans (``num_envs · n_humans`` of them; copy ``j`` holds rows ``j·n … j·n + n − 1``), built
-    with SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and ``concat_vec_envs_v1`` over
-    :class:`KeepLeftAgents`. ``kwargs`` go to :class:`HumanCrowdEnv` (``robots``, the near-miss
-    weights, scenario overrides); each copy holds its own copy of the robots. ``num_cpus > 1``
-    runs the copies in that many processes. Seed it with :func:`reset_vec_env`; a finished copy
-    starts its next episode on its own, continuing its seed's stream."""
-    import supersuit as ss
+    humans (``num_envs · n_humans`` of them; copy ``j`` holds rows ``j·n … j·n + n − 1``).
+    ``kwargs`` go to :class:`HumanCrowdEnv` (``robots``, the near-miss weights, scenario
+    overrides). Seed it with :func:`reset_vec_env`; a finished copy starts its next episode on
+    its own, continuing its seed's stream.
+
+    A robot-blind crowd (no ``robots``) gets the batched :class:`HumanVectorEnv` (``batched``
+    default), with ``num_cpus > 1`` numba threads (at most numba's ``NUMBA_NUM_THREADS``). With
+    ``robots``, or ``batched=False``, it is built with SuperSuit's ``pettingzoo_env_to_vec_env_v1``
+    and ``concat_vec_envs_v1`` over :class:`KeepLeftAgents`, each copy with its own copy of the
+    robots, ``num_cpus > 1`` running the copies in that many processes. Both give the same rows
+    to the bit (tested)."""
+    import numba
 
     for name, value, low in (("num_envs", num_envs, 1), ("num_cpus", num_cpus, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    robots = kwargs.get("robots")
+    if batched is None:
+        batched = robots is None
+    if batched:
+        if robots is not None:
+            raise ValueError("the batched crowd env is robot-blind: give robots=None, or"
+                             " batched=False for a robot mix")
+        kwargs = {k: v for k, v in kwargs.items() if k != "robots"}
+        threads = max(1, min(num_cpus, numba.config.NUMBA_NUM_THREADS))
+        return HumanVectorEnv(scenario, num_envs, split=split, threads=threads, **kwargs)
+    import supersuit as ss
+
     env = KeepLeftAgents(HumanCrowdEnv(scenario, split=split, **kwargs))
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     out = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=num_cpus, base_class="gymnasium")
     out.rows_per_copy = len(env.possible_agents)
     return out
+
+
+class HumanVectorEnv(gym.vector.VectorEnv):
+    """``HumanVectorEnv("complex", num_envs=8)``: ``K`` robot-blind :class:`HumanCrowdEnv` copies
+    as one vector env whose rows are humans, stepped together by the batched world
+    (:class:`crowdnav_mz.batched.BatchedCrowdEnv`).
+
+    It is what :func:`make_vec_env` builds with SuperSuit for a robot-blind crowd, row for row
+    and to the bit (tested): copy ``j`` holds rows ``j·n … j·n + n − 1``; observations
+    ``(K·n, 8 + 7n)`` float32, rewards float32, terminations and truncations uint8, and infos a
+    list of one dict per row, :class:`KeepLeftAgents`' rows (a human that has left is a row with
+    a zero observation, reward 0, ``terminated`` and ``info["active"] = False``) with SuperSuit's
+    ``terminal_observation`` on the step a copy's episode ends, when the copy starts its next
+    episode (its generator's stream goes on). ``reset(seed=s)`` seeds copy ``j`` with ``s + j``.
+    A bad action raises ``ValueError`` naming the copy, the human and the row.
+
+    ``split``, ``threads`` (numba threads for the world), the near-miss weights of
+    :class:`HumanCrowdEnv` (``robot_near_miss``, ``human_near_miss``, ``near_miss_m``) and
+    scenario overrides.
+    """
+
+    seeds_copies_in_order = True
+    """``reset(seed=s)`` seeds copy ``j`` with ``s + j`` (what :func:`reset_vec_env` needs)."""
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, scenario: Any = "complex", num_envs: int = 8, *, split: str = "train",
+                 threads: int = 1, robot_near_miss: float = ROBOT_NEAR_MISS,
+                 human_near_miss: float = 0.0, near_miss_m: float | None = None,
+                 **overrides: Any) -> None:
+        single = HumanCrowdEnv(scenario, split=split, robot_near_miss=robot_near_miss,
+                               human_near_miss=human_near_miss, near_miss_m=near_miss_m,
+                               **overrides)
+        self.robot_near_miss, self.human_near_miss = single.robot_near_miss, single.human_near_miss
+        self.near_miss_m = single.near_miss_m
+        self.scenario = single.scenario
+        self.world = BatchedCrowdEnv(single.scenario, num_envs, split=split, threads=threads,
+                                     autoreset=False, copy=False)
+        w = self.world
+        self.copies = w.num_worlds
+        self.n_humans = n = w.n_humans
+        self.rows_per_copy = n
+        self.num_envs = self.copies * n
+        self.v_max = single.v_max
+        self.single_observation_space = self.observation_space = single.observation_space(
+            single.possible_agents[0])
+        self.single_action_space = self.action_space = single.action_space(single.possible_agents[0])
+        self._collision = float(self.scenario.reward.collision)
+        self._left = np.zeros((self.copies, n), dtype=bool)
+        self._stop = np.zeros(self.copies, dtype=np.int64)
+        self._zero_obs = np.zeros(self.observation_space.shape, self.observation_space.dtype)
+        self._agents = list(single.possible_agents)
+        single.close()
+
+    def crowd_spec(self):
+        """The facts a crowd model needs (the robot invisible, parked)."""
+        return self.world.crowd_spec()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start every copy (copy ``j`` with ``seed + j``; ``None``: each stream goes on)."""
+        if options:
+            raise ValueError(f"reset() takes no options, got {sorted(options)}")
+        self._start(list(range(self.copies)), seed)
+        return self.world.human_obs.reshape(self.num_envs, -1).copy(), [{} for _ in range(self.num_envs)]
+
+    def _start(self, copies: list[int], seed: int | None = None) -> None:
+        w = self.world
+        seeds = None if seed is None else [int(seed) + k for k in copies]
+        w.reset_worlds(copies, seeds if seeds is not None else [None] * len(copies))
+        w.place_robot(copies, PARKED_ROBOT)
+        self._left[copies] = False
+
+    def step(self, actions: Any):
+        w = self.world
+        K, n = self.copies, self.n_humans
+        v = self._velocities(actions)
+        res = w.step(self._stop, v)
+        extra = np.where(res.wall_gap < 0.0, self._collision, 0.0)
+        if self.robot_near_miss:
+            extra += self.robot_near_miss * np.minimum(res.robot_gap - self.near_miss_m, 0.0)
+        if self.human_near_miss:
+            extra += self.human_near_miss * np.minimum(res.human_gap - self.near_miss_m, 0.0)
+        live = ~self._left
+        arrived = res.goal_reached & live
+        time_up = res.truncated[:, None] & np.ones((1, n), dtype=bool)
+        obs = np.where(live[..., None], res.human_obs, 0.0).astype(np.float32)
+        rew = np.where(live, res.human_reward + extra, 0.0).astype(np.float32)
+        term = np.where(live, arrived, True)
+        trunc = live & time_up & ~arrived
+        t = w.step_count * w.dt
+        infos = []
+        for k in range(K):
+            for i in range(n):
+                if live[k, i]:
+                    infos.append({"goal_reached": bool(arrived[k, i]),
+                                  "collided": bool(res.collided[k, i]),
+                                  "human_collided": bool(res.human_gap[k, i] < 0.0),
+                                  "robot_collided": bool(res.robot_gap[k, i] < 0.0),
+                                  "robot_gap_m": float(res.robot_gap[k, i]),
+                                  "hit_wall": bool(res.wall_gap[k, i] < 0.0),
+                                  "time_s": float(t[k]), "active": True})
+                else:
+                    infos.append({"active": False})
+        self._left |= arrived | time_up
+        ended = np.flatnonzero(self._left.all(1))
+        if len(ended):
+            for k in ended.tolist():
+                for i in range(n):
+                    infos[k * n + i]["terminal_observation"] = obs[k, i].copy()
+            self._start(ended.tolist())
+            obs[ended] = w.human_obs[ended]
+        return (obs.reshape(self.num_envs, -1), rew.reshape(-1), term.reshape(-1).astype(np.uint8),
+                trunc.reshape(-1).astype(np.uint8), infos)
+
+    def _velocities(self, actions: Any) -> np.ndarray:
+        K, n = self.copies, self.n_humans
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (ValueError, TypeError):
+            raise ValueError(f"actions must be an array of shape ({self.num_envs}, 2), got"
+                             f" {actions!r}") from None
+        if a.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2) (one velocity per"
+                             f" human row), got {a.shape}")
+        a = a.reshape(K, n, 2)
+        live = ~self._left
+        bad = live & (~np.isfinite(a).all(2) | (np.abs(a) > self.v_max * (1 + SPEED_TOLERANCE)).any(2))
+        if bad.any():
+            k, i = (int(x) for x in np.argwhere(bad)[0])
+            velocity_action(a[k, i], f"human_{i} of copy {k} (row {k * n + i})", self.v_max, bound="")
+        speed = np.hypot(a[..., 0], a[..., 1])
+        v_pref = self.world.human_v_pref
+        over = live & (speed > v_pref)
+        scale = np.where(over, v_pref / np.where(over, speed, 1.0), 1.0)
+        v = np.where(live[..., None], a * scale[..., None], 0.0)
+        return v
 
 
 def reset_vec_env(vec, seed: int):
@@ -403,7 +565,7 @@ def reset_vec_env(vec, seed: int):
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
-    if isinstance(vec, ConcatVecEnv):
+    if getattr(vec, "seeds_copies_in_order", False) or isinstance(vec, ConcatVecEnv):
         return vec.reset(seed=seed)       # copy j gets seed + j
     if isinstance(vec, ProcConcatVec):
         rows_per_copy = getattr(vec, "rows_per_copy", None)

@@ -2,9 +2,11 @@
 
 The human agents of the scenario's :class:`crowdnav_mz.env.CrowdNavParallelEnv`, seen through
 :class:`crowdnav_mz.human_env.HumanCrowdEnv` (each human leaves the episode at its goal), are
-driven by one shared :class:`~crowdnav_mz.policies.learned.CrowdPolicyNet`. The ParallelEnv is
-vectorised with SuperSuit (:func:`crowdnav_mz.human_env.make_vec_env`:
-``pettingzoo_env_to_vec_env_v1`` and ``concat_vec_envs_v1``; rows are humans), and each update is
+driven by one shared :class:`~crowdnav_mz.policies.learned.CrowdPolicyNet`. The copies of the
+env are one vector env whose rows are humans (:func:`crowdnav_mz.human_env.make_vec_env`): for a
+robot-blind crowd the batched :class:`~crowdnav_mz.human_env.HumanVectorEnv`, all copies in one
+compiled step; with ``--robots``, SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and
+``concat_vec_envs_v1`` (both give the same rows to the bit, so the same run). Each update is
 clipped PPO on one rollout:
 
 * every update starts ``--num-envs`` fresh episodes (copy ``j`` seeded by the run's seed, the
