@@ -50,6 +50,7 @@ def collect(vec, net, o: Any, update: int, gen, walls=None, scenario_index: int 
                                               velocity_from_action)
 
     obs, _ = reset_vec_env(vec, update_seed(o.seed, update, scenario_index))
+    arrays = hasattr(vec, "step_arrays")        # the batched crowd env: infos as arrays
     T, B = o.rollout, obs.shape[0]
     K = human_obs_n_slots(obs.shape[1]) + (0 if walls is None else len(walls))
     own_b = np.zeros((T, B, SELF_FEATURES), np.float32)
@@ -77,8 +78,16 @@ def collect(vec, net, o: Any, update: int, gen, walls=None, scenario_index: int 
             action = (mean + std * gen.standard_normal(mean.shape)).astype(np.float32)
             logp = _gauss_logp(action, mean, std)
             velocity = velocity_from_action(action, frame, own[:, F_V_PREF].astype(np.float64))
-            obs2, rew, term, trunc, infos = vec.step(velocity.astype(np.float32))
-            active = np.array([inf.get("active", False) for inf in infos])
+            if arrays:
+                obs2, rew, term, trunc, info = vec.step_arrays(velocity.astype(np.float32))
+                active, goal, hit, walled = (info["active"], info["goal_reached"],
+                                             info["collided"], info["hit_wall"])
+            else:
+                obs2, rew, term, trunc, infos = vec.step(velocity.astype(np.float32))
+                active = np.array([inf.get("active", False) for inf in infos])
+                goal = np.array([inf.get("goal_reached", False) for inf in infos])
+                hit = np.array([inf.get("collided", False) for inf in infos])
+                walled = np.array([inf.get("hit_wall", False) for inf in infos])
             own_b[t], nb_b[t], mask_b[t] = own, nb, mask
             act_b[t], logp_b[t], val_b[t] = action, logp, value.numpy()
             rew_b[t], term_b[t], trunc_b[t], active_b[t] = rew, term.astype(bool), trunc.astype(bool), active
@@ -87,16 +96,17 @@ def collect(vec, net, o: Any, update: int, gen, walls=None, scenario_index: int 
             # other next values are the next step's values (filled in below); terminal rows: 0.
             cut = np.flatnonzero(trunc.astype(bool) & active)
             if cut.size:
-                last = np.stack([infos[b]["terminal_observation"] for b in cut])
+                last = (info["terminal_observation"][cut] if arrays
+                        else np.stack([infos[b]["terminal_observation"] for b in cut]))
                 _, v_cut = net(*_torch_batch(*features(last, walls)[:3]))
                 next_val_b[t, cut] = v_cut.numpy()
             row_return += np.where(active, rew, 0.0)
-            row_collided |= active & np.array([inf.get("collided", False) for inf in infos])
-            row_walled |= active & np.array([inf.get("hit_wall", False) for inf in infos])
+            row_collided |= active & hit
+            row_walled |= active & walled
             ended = active & (term.astype(bool) | trunc.astype(bool))
             for b in np.flatnonzero(ended):
                 left += 1
-                arrived += bool(infos[b].get("goal_reached", False))
+                arrived += bool(goal[b])
                 collided_any += bool(row_collided[b])
                 walled_any += bool(row_walled[b])
                 ep_returns.append(row_return[b])

@@ -490,6 +490,32 @@ class HumanVectorEnv(gym.vector.VectorEnv):
         self._left[copies] = False
 
     def step(self, actions: Any):
+        """SuperSuit's step: ``(obs, rewards, terminated, truncated, infos)``, infos a list of
+        one dict per row (:meth:`step_arrays` with the infos spelled out)."""
+        obs, rew, term, trunc, a = self.step_arrays(actions)
+        infos = []
+        for r in range(self.num_envs):
+            if a["active"][r]:
+                infos.append({"goal_reached": bool(a["goal_reached"][r]),
+                              "collided": bool(a["collided"][r]),
+                              "human_collided": bool(a["human_collided"][r]),
+                              "robot_collided": bool(a["robot_collided"][r]),
+                              "robot_gap_m": float(a["robot_gap_m"][r]),
+                              "hit_wall": bool(a["hit_wall"][r]),
+                              "time_s": float(a["time_s"][r]), "active": True})
+            else:
+                infos.append({"active": False})
+        for r in np.flatnonzero(a["ended"]).tolist():
+            infos[r]["terminal_observation"] = a["terminal_observation"][r].copy()
+        return obs, rew, term, trunc, infos
+
+    def step_arrays(self, actions: Any):
+        """:meth:`step` with the infos as arrays, one entry per row: ``active``,
+        ``goal_reached``, ``collided``, ``human_collided``, ``robot_collided``, ``robot_gap_m``,
+        ``hit_wall``, ``time_s`` (meaningful where ``active``), ``ended`` (the row's copy ended
+        its episode in this step and started the next) and ``terminal_observation`` (each row's
+        observation of this step, zeros for rows that had left; read it where ``ended``). The
+        crowd learner's rollouts read these (:func:`crowdnav_mz.agents.ppo.collect`)."""
         w = self.world
         K, n = self.copies, self.n_humans
         v = self._velocities(actions)
@@ -501,35 +527,28 @@ class HumanVectorEnv(gym.vector.VectorEnv):
             extra += self.human_near_miss * np.minimum(res.human_gap - self.near_miss_m, 0.0)
         live = ~self._left
         arrived = res.goal_reached & live
-        time_up = res.truncated[:, None] & np.ones((1, n), dtype=bool)
+        time_up = np.repeat(res.truncated[:, None], n, axis=1)
         obs = np.where(live[..., None], res.human_obs, 0.0).astype(np.float32)
         rew = np.where(live, res.human_reward + extra, 0.0).astype(np.float32)
         term = np.where(live, arrived, True)
         trunc = live & time_up & ~arrived
-        t = w.step_count * w.dt
-        infos = []
-        for k in range(K):
-            for i in range(n):
-                if live[k, i]:
-                    infos.append({"goal_reached": bool(arrived[k, i]),
-                                  "collided": bool(res.collided[k, i]),
-                                  "human_collided": bool(res.human_gap[k, i] < 0.0),
-                                  "robot_collided": bool(res.robot_gap[k, i] < 0.0),
-                                  "robot_gap_m": float(res.robot_gap[k, i]),
-                                  "hit_wall": bool(res.wall_gap[k, i] < 0.0),
-                                  "time_s": float(t[k]), "active": True})
-                else:
-                    infos.append({"active": False})
         self._left |= arrived | time_up
-        ended = np.flatnonzero(self._left.all(1))
-        if len(ended):
-            for k in ended.tolist():
-                for i in range(n):
-                    infos[k * n + i]["terminal_observation"] = obs[k, i].copy()
-            self._start(ended.tolist())
-            obs[ended] = w.human_obs[ended]
+        ended = self._left.all(1)
+        info = {"active": live.reshape(-1), "goal_reached": arrived.reshape(-1),
+                "collided": (res.collided & live).reshape(-1),
+                "human_collided": (res.human_gap < 0.0).reshape(-1),
+                "robot_collided": (res.robot_gap < 0.0).reshape(-1),
+                "robot_gap_m": res.robot_gap.reshape(-1),
+                "hit_wall": (res.wall_gap < 0.0).reshape(-1),
+                "time_s": np.repeat(w.step_count * w.dt, n),
+                "ended": np.repeat(ended, n),
+                "terminal_observation": obs.reshape(self.num_envs, -1).copy()}
+        if ended.any():
+            idx = np.flatnonzero(ended)
+            self._start(idx.tolist())
+            obs[idx] = w.human_obs[idx]
         return (obs.reshape(self.num_envs, -1), rew.reshape(-1), term.reshape(-1).astype(np.uint8),
-                trunc.reshape(-1).astype(np.uint8), infos)
+                trunc.reshape(-1).astype(np.uint8), info)
 
     def _velocities(self, actions: Any) -> np.ndarray:
         K, n = self.copies, self.n_humans
