@@ -9,6 +9,10 @@ Entry points, in PettingZoo's convention::
     robot_env = crowdnav_mz.make_robot_env("complex", humans="orca")   # gymnasium.Env
     humans = crowdnav_mz.crowd_env("complex", robots="orca,still")     # the humans' ParallelEnv
     robot_env = gymnasium.make("crowdnav_mz/CrowdNav-v0", scenario="complex")   # the same
+    worlds = crowdnav_mz.batched_env("complex", num_worlds=1024)       # K worlds, arrays
+    vec = crowdnav_mz.make_robot_vector_env("complex", num_envs=64, humans="orca")  # VectorEnv
+    vec = gymnasium.make_vec("crowdnav_mz/CrowdNav-v0", num_envs=64,
+                             vectorization_mode="vector_entry_point", scenario="complex")
 
 PettingZoo keeps no environment registry, so the entry points above are the registration.
 
@@ -65,12 +69,32 @@ def crowd_env(scenario: str | Scenario = "complex", robots: Any = None, **option
     return HumanCrowdEnv(scenario, robots=robots, **options)
 
 
+def batched_env(scenario: str | Scenario = "complex", num_worlds: int = 64, **options: Any):
+    """``num_worlds`` worlds of one scenario stepped together, arrays in and out
+    (:class:`crowdnav_mz.batched.BatchedCrowdEnv`: each world's episodes are the
+    ParallelEnv's)."""
+    from crowdnav_mz.batched import BatchedCrowdEnv
+
+    return BatchedCrowdEnv(scenario, num_worlds, **options)
+
+
+def make_robot_vector_env(scenario: str | Scenario = "complex", num_envs: int = 64,
+                          humans: Any = None, **options: Any):
+    """``num_envs`` copies of :func:`make_robot_env` as one ``gymnasium.vector.VectorEnv`` on the
+    batched world (:class:`crowdnav_mz.vector.RobotVectorEnv`: what ``SyncVectorEnv`` of them
+    gives, to the bit)."""
+    from crowdnav_mz.vector import RobotVectorEnv
+
+    return RobotVectorEnv(scenario, num_envs, humans, **options)
+
+
 ROBOT_ENV_ID = "crowdnav_mz/CrowdNav-v0"
 """Gymnasium id of the single-robot view: ``gymnasium.make(ROBOT_ENV_ID, scenario="simple")``."""
 
 if ROBOT_ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv")
+    gymnasium.register(id=ROBOT_ENV_ID, entry_point="crowdnav_mz.wrappers:RobotEnv",
+                       vector_entry_point="crowdnav_mz.vector:RobotVectorEnv")
 
 __all__ = ["ROBOT_ENV_ID", "CrowdNavParallelEnv", "Scenario", "ScenarioError", "available_scenarios",
-           "crowd_env", "env", "load_scenario", "make_robot_env", "parallel_env", "policies",
-           "raw_env"]
+           "batched_env", "crowd_env", "env", "load_scenario", "make_robot_env",
+           "make_robot_vector_env", "parallel_env", "policies", "raw_env"]

@@ -80,3 +80,23 @@ def test_bad_autoreset_mode_and_options():
     env = RobotVectorEnv("simple", 2)
     with pytest.raises(ValueError, match="reset\\(\\) options are 'reset_mask' only"):
         env.reset(options={"split": "test"})
+
+
+def test_gymnasium_make_vec_builds_it_from_the_registered_id():
+    """gymnasium.make_vec(ROBOT_ENV_ID, vectorization_mode="vector_entry_point") is the batched
+    RobotVectorEnv, and it runs what the "sync" mode (SyncVectorEnv of the registered env) runs."""
+    import gymnasium
+
+    import crowdnav_mz
+
+    vec = gymnasium.make_vec(crowdnav_mz.ROBOT_ENV_ID, num_envs=3,
+                             vectorization_mode="vector_entry_point", scenario="simple")
+    ref = gymnasium.make_vec(crowdnav_mz.ROBOT_ENV_ID, num_envs=3, vectorization_mode="sync",
+                             scenario="simple")
+    assert isinstance(vec, RobotVectorEnv)
+    assert data_equivalence(vec.reset(seed=1), ref.reset(seed=1), exact=True)
+    straight = np.full(3, 1 + 5 * 8 + 4)
+    for _ in range(80):
+        assert data_equivalence(vec.step(straight), ref.step(straight), exact=True)
+    assert isinstance(crowdnav_mz.make_robot_vector_env("simple", 2), RobotVectorEnv)
+    assert crowdnav_mz.batched_env("simple", 2).num_worlds == 2
