@@ -51,7 +51,7 @@ def measure(scenario: str, worlds: int, threads: int, seconds: float) -> dict:
 
     for _ in range(3):                                    # compile and warm up
         step()
-    steps, crowd_s = 0, 0.0
+    steps = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds or steps < 5:
         step()

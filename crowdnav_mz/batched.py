@@ -201,7 +201,6 @@ class BatchedCrowdEnv:
                          float(c.new_goal_clearance_m),
                          self._tables.arrays[1] + c.spawn_clearance_m, MAX_SPAWN_TRIES)
         self._queue: deque[int] = deque()
-        self._all = np.ones(K, dtype=bool)
 
     # ------------------------------------------------------------------------ facts
     @property

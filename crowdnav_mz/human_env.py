@@ -517,7 +517,7 @@ class HumanVectorEnv(gym.vector.VectorEnv):
         observation of this step, zeros for rows that had left; read it where ``ended``). The
         crowd learner's rollouts read these (:func:`crowdnav_mz.agents.ppo.collect`)."""
         w = self.world
-        K, n = self.copies, self.n_humans
+        n = self.n_humans
         v = self._velocities(actions)
         res = w.step(self._stop, v)
         extra = np.where(res.wall_gap < 0.0, self._collision, 0.0)

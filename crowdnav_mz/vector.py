@@ -41,9 +41,6 @@ from crowdnav_mz.env import ROBOT, CrowdNavParallelEnv
 
 __all__ = ["RobotVectorEnv"]
 
-_INFO_KEYS = ("event", "time_s", "min_distance_m", "discomfort", "progress_m", "collided_with",
-              "speed_limited")
-
 
 class RobotVectorEnv(gym.vector.VectorEnv):
     """``RobotVectorEnv("complex", num_envs=64, humans="orca", threads=2)``: ``K`` robot envs.
