@@ -586,7 +586,8 @@ def step_worlds(active, kinematics, action_index, action_velocity, angle_table, 
     w_success, w_collision, w_progress, w_discomfort, disc_dist = \
         weights[0], weights[1], weights[2], weights[3], weights[4]
     robot_radius_all = radius[:, 0]
-    for k in numba.prange(n_worlds):
+    for j in numba.prange(n_worlds):
+        k = np.int64(j)                  # a signed index for the typed list of generators
         if not active[k]:
             continue
         h0 = heading[k, 0]
@@ -738,7 +739,8 @@ def spawn_worlds(mask, gens, rule, radius, circle_radius, noise, square_width, s
     """:func:`spawn` for every world ``k`` with ``mask[k]``, from its generator ``gens[k]`` and
     its humans' radii ``radius[k]``, into ``starts[k]`` / ``goals[k]``; ``failed[k]``: -1 or the
     first human that could not be placed."""
-    for k in numba.prange(mask.shape[0]):
+    for j in numba.prange(mask.shape[0]):
+        k = np.int64(j)                  # a signed index for the typed list of generators
         if mask[k]:
             failed[k] = spawn(gens[k], rule, radius[k], circle_radius, noise, square_width,
                               square_height, robot_radius, robot_start, robot_goal, clearance,
