@@ -5,10 +5,12 @@ arrays out.
 once, without the per-agent dicts. World ``k``'s episodes are the ParallelEnv's for the same seed,
 step for step and to the bit (observations, rewards, flags; tested for every scenario): each world
 runs the single-world kernels of :mod:`crowdnav_mz._kernels` in the ParallelEnv's order, with its
-own generator for its draws (spawns, new goals). A step is two compiled passes over all worlds
-(:func:`~crowdnav_mz._kernels.step_worlds`, :func:`~crowdnav_mz._kernels.observe_worlds`) with the
-non-stop humans' new goals drawn in between; with ``threads > 1`` the worlds are split across that
-many threads (numba), which changes no result.
+own generator for its draws (spawns, new goals; the compiled passes draw from them as a numba
+typed list). A step is two compiled passes over all worlds
+(:func:`~crowdnav_mz._kernels.step_worlds`, the non-stop humans' new goals included, then
+:func:`~crowdnav_mz._kernels.observe_worlds`), and resets one more
+(:func:`~crowdnav_mz._kernels.spawn_worlds`); with ``threads > 1`` the worlds are split across
+that many threads (numba), which changes no result.
 
 Spaces
 ------
