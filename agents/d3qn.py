@@ -351,16 +351,17 @@ class D3QNLearner:
         tensor of the passes has a multiple of :data:`PLAN_ROW_MULTIPLE` rows (the last row is
         repeated to fill): torch's vectorised loops treat the last elements of a tensor
         differently from the rest (a transcendental function's tail goes through its scalar
-        path, and some reductions over short rows work in chunks of rows), so without that the same
-        observation gets values a few ulps apart in a batch of 1 and of 64; with it each row's
-        values are equal to the bit for any batch, and batched evaluation (:func:`crowdnav_mz.evaluation.run_episodes` ``batch``)
-        plays the episodes it plays one by one. The robot agent (:class:`D3QNRobot`) acts with
-        it."""
+        path, and some reductions over short rows work in chunks of rows), so without that the
+        same observation gets values a few ulps apart in a batch of 1 and of 64; with it each
+        row's values are equal to the bit for any batch, and batched evaluation
+        (:func:`crowdnav_mz.evaluation.run_episodes` ``batch``) plays the episodes it plays one
+        by one. The robot agent (:class:`D3QNRobot`) acts with it."""
         b = obs.shape[0]
         w = self.train_config.planning_width
-        q = self.q(_pad_rows(obs))[:b]                                       # (B, 81)
+        padded = _pad_rows(obs)
+        q = self.q(padded)[:b]                                               # (B, 81)
         top = q.topk(w, dim=-1).indices                                      # (B, w)
-        humans_next = self.predictor(_pad_rows(obs))[:b]                     # (B, n, 5)
+        humans_next = self.predictor(padded)[:b]                             # (B, n, 5)
         a = top.reshape(-1)
         obs_a = _pad_rows(obs.repeat_interleave(w, 0))
         hn_a = _pad_rows(humans_next.repeat_interleave(w, 0))

@@ -194,14 +194,30 @@ def _describe_block(scenario: str, humans: Any):
 
 def _episode_env(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
                  **env_options: Any) -> RobotEnv:
+    env = RobotEnv(scenario, humans=humans, split=split, **env_options,
+                   **_robot_overrides(robot, overrides))
+    if hasattr(robot, "bind"):
+        robot.bind(env.env)
+    return env
+
+
+def _robot_overrides(robot: Any, overrides: dict) -> dict:
+    """``overrides`` with the robot's own kinematics (``robot.kinematics``), unless they name
+    one."""
     overrides = dict(overrides)
     kinematics = getattr(robot, "kinematics", None)
     if kinematics is not None:
         overrides.setdefault("robot__kinematics", kinematics)
-    env = RobotEnv(scenario, humans=humans, split=split, **env_options, **overrides)
-    if hasattr(robot, "bind"):
-        robot.bind(env.env)
-    return env
+    return overrides
+
+
+def _social(pos: list[np.ndarray], vel: list[np.ndarray], radius: np.ndarray,
+            dmins: list[float], dt: float, event: str, time_s: float) -> dict[str, float]:
+    """:func:`crowdnav_mz.metrics.social_metrics` of an episode's track: the agents' positions
+    and velocities ``(n + 1, 2)`` before the first step and after each, robot first."""
+    P, V = np.array(pos), np.array(vel)
+    return metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:], radius[0] + radius[1:],
+                                  dmins, dt, event, time_s)
 
 
 def _episode_envs(robot: Any, scenario: Any, humans: Any, split: str, overrides: dict,
@@ -236,13 +252,10 @@ def _run_episode(env: RobotEnv, robot: Any, seed: int,
             gaps.append(world.closest_approach_to(0, slice(1, None)))
         if terminated or truncated:
             break
-    P, V = np.array(pos), np.array(vel)
-    social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:],
-                                    world.radius[0] + world.radius[1:], dmins,
-                                    env.env.dt, info["event"], info["time_s"])
+    social = _social(pos, vel, world.radius, dmins, env.env.dt, info["event"], info["time_s"])
     cost = None
     if without is not None:
-        humans = [P[:, 1:]]
+        humans = [np.array(pos)[:, 1:]]
         while env.env.agents:             # the humans walk on; the robot stands where it ended
             env.env.step(dict(zip(env.env.human_agents, env.human_actions())))
             humans.append(world.position[None, 1:].copy())
@@ -294,13 +307,9 @@ def _run_batched(robot: Any, scenario: Any, humans: Any, split: str, overrides: 
     from crowdnav_mz import policies
     from crowdnav_mz.batched import EVENTS, BatchedCrowdEnv, using_threads
 
-    overrides = dict(overrides)
-    kinematics = getattr(robot, "kinematics", None)
-    if kinematics is not None:
-        overrides.setdefault("robot__kinematics", kinematics)
     K = min(batch, len(seeds))
     env = BatchedCrowdEnv(scenario, K, split=split, autoreset=False, draw_crowd_seeds=True,
-                          copy=False, **overrides)
+                          copy=False, **_robot_overrides(robot, overrides))
     crowd = policies.make(humans if humans is not None else env.scenario.crowd.policy)
     if hasattr(crowd, "bind"):
         crowd.bind(env.crowd_spec())
@@ -323,14 +332,11 @@ def _run_batched(robot: Any, scenario: Any, humans: Any, split: str, overrides: 
 
     start(list(range(K)))
     records: dict[int, metrics.EpisodeRecord] = {}
-    stand = np.zeros(2) if env.kinematics == "velocity" else 0
     while env.active.any():
         live = np.flatnonzero(env.active)
-        actions = (np.zeros((K, 2)) if env.kinematics == "velocity"
+        actions = (np.zeros((K, 2)) if env.kinematics == "velocity"   # idle worlds: ignored
                    else np.zeros(K, dtype=np.int64))
-        chosen = np.asarray(robot.act(env.robot_obs[live]))
-        actions[live] = chosen
-        actions[~env.active] = stand
+        actions[live] = np.asarray(robot.act(env.robot_obs[live]))
         with using_threads(env.threads):
             hv = (np.asarray(crowd.act(env.human_obs.reshape(K * n, -1)), dtype=np.float64)
                   .reshape(K, n, 2) if n else None)
@@ -344,12 +350,9 @@ def _run_batched(robot: Any, scenario: Any, humans: Any, split: str, overrides: 
         restart: list[int] = []
         for k in res.ended.tolist():
             t = tracks[k]
-            P, V = np.array(t["pos"]), np.array(t["vel"])
             event = EVENTS[res.event[k]]
             time_s = float(res.time_s[k])
-            r = env.radius[k]
-            social = metrics.social_metrics(P[:, 0], V[:, 0], P[:, 1:], V[:, 1:], r[0] + r[1:],
-                                            t["dmins"], env.dt, event, time_s)
+            social = _social(t["pos"], t["vel"], env.radius[k], t["dmins"], env.dt, event, time_s)
             hit = int(res.hit[k])
             rec = metrics.EpisodeRecord(
                 seed=int(world_seed[k]), event=event, time_s=time_s, rewards=t["rewards"],
