@@ -18,7 +18,7 @@ import numpy as np
 
 from crowdnav_mz import cli
 from crowdnav_mz.cli import option
-from crowdnav_mz.runs import RESUME_FILE, Run, check_resume_options
+from crowdnav_mz.runs import KEPT_DIR, RESUME_FILE, Run, check_resume_options
 from crowdnav_mz.spaces import N_ACTIONS
 
 PROG = "python -m crowdnav_mz.train"
@@ -70,6 +70,9 @@ class Options:
     validate_every: int = option(500, "episodes between validations")
     val_episodes: int = option(100, "validation episodes")
     checkpoint_every: int = option(100, "episodes between last.pt/resume.pt checkpoints")
+    keep_checkpoints: bool = option(
+        False, "also keep each validation's robot checkpoint as checkpoints/episode-NNNNN.pt"
+               " (for studies along training; it does not change the run)")
     batches_per_episode: int = option(50, "gradient steps per episode")
     batch_size: int = option(100, "transitions per batch")
     buffer_size: int = option(100_000, "replay capacity")
@@ -113,7 +116,7 @@ class Options:
     progress: bool = option(True, "no progress bar", flag="--no-progress")
 
 
-NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile")
+NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile", "keep_checkpoints")
 """Options that do not change what a run computes: left out of its saved configuration, so a
 resume may change them."""
 
@@ -451,9 +454,12 @@ def train(o: Options) -> dict[str, Any]:
                 s = summarize(records, gamma, scenario.reward.discomfort_dist_m)
                 metrics = {k: s[k] for k in ("success_rate", "collision_rate", "timeout_rate",
                                              "navigation_time_s", "average_return")}
+                validated = checkpoint_dict(learner, label=label, scenario=scenario_dict,
+                                            episode=done, metrics={"validation": metrics})
                 if run.validated(done, s["average_return"], metrics):
-                    run.save("best.pt", checkpoint_dict(learner, label=label, scenario=scenario_dict,
-                                                        episode=done, metrics={"validation": metrics}))
+                    run.save("best.pt", validated)
+                if o.keep_checkpoints:
+                    run.save(f"{KEPT_DIR}/episode-{done:05d}.pt", validated)
             if run.checkpoint_due(done):
                 run.save("last.pt", checkpoint_dict(learner, label=label, scenario=scenario_dict,
                                                     episode=done,

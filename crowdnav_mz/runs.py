@@ -25,6 +25,8 @@ from crowdnav_mz.files import write_atomically
 from crowdnav_mz.runlog import CSVLogger, TensorBoardWriter, truncate_csv_after
 
 RESUME_FILE = "resume.pt"
+KEPT_DIR = "checkpoints"
+"""The folder of a run's kept checkpoints (``--keep-checkpoints``), one file per validation."""
 
 
 def prepare_run_dir(out: str | os.PathLike, resume: bool) -> Path:
@@ -210,8 +212,11 @@ class Run:
         return improved
 
     def save(self, name: str, data: Mapping[str, Any]) -> None:
-        """Write ``data`` to file ``name`` of the run atomically (a ``best.pt`` or ``last.pt``)."""
-        save_torch_atomic(data, self.out / name)
+        """Write ``data`` to file ``name`` of the run atomically (a ``best.pt``, ``last.pt`` or
+        a kept ``checkpoints/episode-NNNNN.pt``; its folder is made if need be)."""
+        path = self.out / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_torch_atomic(data, path)
 
     def checkpoint(self, done: int, state: Mapping[str, Any]) -> None:
         """Write ``resume.pt``: the trainer's ``state`` after step ``done``, with the run's

@@ -34,7 +34,9 @@ Output directory ``--out``:
 
 * ``best.pt`` — checkpoint with the best validation average return; ``last.pt`` — the latest.
   Both are small (:mod:`crowdnav_mz.agents.checkpoint`) and load with
-  ``python -m crowdnav_mz.evaluate --checkpoint PATH``.
+  ``python -m crowdnav_mz.evaluate --checkpoint PATH``. With ``--keep-checkpoints``, also
+  ``checkpoints/episode-NNNNN.pt``: the robot checkpoint of every validation, for studies of
+  how the robot changes along training (``python -m crowdnav_mz.analyze radius``).
 * ``resume.pt`` — everything ``--resume`` needs to continue exactly where the last checkpoint left
   off (replay buffer, optimisers, target network, random generators, counters), format
   ``"crowdnav-mz/resume"``: tensors and plain Python values only (the replay buffer's arrays as

@@ -75,6 +75,31 @@ def test_resume_continues_exactly(tmp_path, scenario_file):
     assert strip(ra) == strip(rb)
 
 
+def test_kept_checkpoints_are_each_validations_robot(tmp_path, scenario_file):
+    """``--keep-checkpoints`` keeps the robot of every validation beside best.pt and last.pt, and
+    is not part of the run: a run resumed without it goes on."""
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    train(_tiny(tmp_path, sc, "plain", episodes=3))
+    assert not (tmp_path / "plain" / "checkpoints").exists()
+    train(_tiny(tmp_path, sc, "kept", episodes=6, keep_checkpoints=True))
+    out = tmp_path / "kept"
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["episode-00003.pt",
+                                                                       "episode-00006.pt"]
+    vals = _rows(out / "validation.csv")
+    for row in vals:
+        ck = load_checkpoint(out / "checkpoints" / f"episode-{int(row['episode']):05d}.pt")
+        assert ck.episode == int(row["episode"])
+        assert ck.metrics["validation"]["average_return"] == pytest.approx(
+            float(row["average_return"]), rel=1e-6)
+    last = load_checkpoint(out / "last.pt").learner
+    kept = load_checkpoint(out / "checkpoints" / "episode-00006.pt").learner
+    for (na, pa), (nb, pb) in zip(last.q.state_dict().items(), kept.q.state_dict().items()):
+        assert na == nb and torch.equal(pa, pb), na
+    assert "keep_checkpoints" not in json.loads((out / "config.json").read_text())["options"]
+    train(_tiny(tmp_path, sc, "kept", episodes=9, resume=True))
+    assert len(list((out / "checkpoints").iterdir())) == 2
+
+
 def test_same_seed_same_run_other_seed_other_run(tmp_path, scenario_file):
     sc = scenario_file(FEW_HUMANS, "two_circle")
     runs = {name: train(_tiny(tmp_path, sc, name, episodes=3, seed=seed))
