@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 __all__ = ["CROWD_FORMAT", "CROWD_RESUME_FORMAT", "CROWD_VERSION", "FORMAT", "KINDS", "RESUME_FORMAT",
            "RESUME_VERSION", "VERSION", "Checkpoint", "CheckpointWriteError", "as_arrays", "as_tensors",
            "checkpoint_dict", "kind_of", "learner_from_dict", "load_checkpoint", "load_data",
-           "load_robot", "save_checkpoint", "save_torch_atomic"]
+           "load_robot", "load_robot_ref", "save_checkpoint", "save_torch_atomic"]
 
 CheckpointWriteError = FileWriteError
 """A file could not be written (the disk is full, the directory is read-only, …): an ``OSError``
@@ -134,3 +134,27 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
     if compile:
         robot.learner.compile()
     return robot
+
+
+def load_robot_ref(ref: str | os.PathLike, **kwargs: Any) -> D3QNRobot:
+    """A trained robot from a reference a user types: a run directory (its ``best.pt``; the robot
+    is named after the directory), a checkpoint file (named after it, or ``RUN/best`` for a run's
+    ``best.pt`` / ``last.pt``) or a shipped robot's name. ``kwargs`` go to :func:`load_robot`;
+    ``ValueError`` names a reference that is none of the three."""
+    from pathlib import Path
+
+    p = Path(ref)
+    if p.is_dir():
+        if not (p / "best.pt").is_file():
+            raise ValueError(f"{str(ref)!r}: a run directory without best.pt")
+        robot = load_robot(p / "best.pt", **kwargs)
+        robot.name = p.name
+        return robot
+    if p.is_file():
+        robot = load_robot(p, **kwargs)
+        robot.name = p.stem if p.stem not in ("best", "last") else f"{p.parent.name}/{p.stem}"
+        return robot
+    if str(ref) in shipped.available():
+        return load_robot(pretrained=str(ref), **kwargs)
+    raise ValueError(f"{str(ref)!r} is neither a run directory, a checkpoint file nor a shipped robot"
+                     f" ({', '.join(shipped.available()) or 'none shipped'})")

@@ -270,6 +270,9 @@ class D3QNLearner:
             p.requires_grad_(False)
         self.predictor = StatePredictor(self.time_step_s, model.wall_nodes)
         self.curiosity = make_curiosity(model)
+        self.curiosity_loaded = True
+        """False when :meth:`load_networks` was given no curiosity weights (a shipped robot): the
+        module is then as initialised, not trained."""
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=train.lr, fused=True)
         self.predictor_opt = torch.optim.Adam(self.predictor.parameters(), lr=train.predictor_lr, fused=True)
         trainable = [p for p in self.curiosity.parameters() if p.requires_grad] if self.curiosity else []
@@ -607,7 +610,8 @@ class D3QNLearner:
     def load_networks(self, state: dict[str, Any]) -> None:
         self.q.load_state_dict(state["q"])
         self.predictor.load_state_dict(state["predictor"])
-        if self.curiosity is not None and state.get("curiosity") is not None:
+        self.curiosity_loaded = state.get("curiosity") is not None
+        if self.curiosity is not None and self.curiosity_loaded:
             self.curiosity.load_state_dict(state["curiosity"])
 
     def training_state(self) -> dict[str, Any]:

@@ -156,6 +156,9 @@ class GraphEncoder(nn.Module):
             self.wall_mlp = mlp([WALL_FEATURES, 64, NODE_DIM], last_relu=True)
         self.attention = nn.ModuleList([PairAttention(), PairAttention()])
         self.last_attention: Tensor | None = None
+        """The robot's row of the first attention layer in the last forward pass ``(B, N)``."""
+        self.last_attention_layer2: Tensor | None = None
+        """The same of the second layer."""
 
     @staticmethod
     @functools.lru_cache(maxsize=64)
@@ -179,8 +182,9 @@ class GraphEncoder(nn.Module):
             allowed = None if torch.compiler.is_compiling() else self.allowed_pairs(x.shape[1])
             h1, a1 = self.attention[0](x, allowed)
             rows = 1 if robot_only else None
-            h2, _ = self.attention[1](h1, allowed, rows)
+            h2, a2 = self.attention[1](h1, allowed, rows)
             self.last_attention = a1[:, 0].detach()
+            self.last_attention_layer2 = a2[:, 0].detach()
             if robot_only:
                 return x[:, :1] + h1[:, :1] + h2
             return x + h1 + h2
@@ -192,8 +196,9 @@ class GraphEncoder(nn.Module):
         allowed = None if torch.compiler.is_compiling() else self.allowed_pairs(x.shape[1], w)
         h1, a1 = self.attention[0](x, allowed, agents, key_mask, w)   # walls keep their feature
         h1 = torch.cat([h1, x[:, agents:]], dim=1)
-        h2, _ = self.attention[1](h1, allowed, 1 if robot_only else agents, key_mask, w)
+        h2, a2 = self.attention[1](h1, allowed, 1 if robot_only else agents, key_mask, w)
         self.last_attention = a1[:, 0].detach()
+        self.last_attention_layer2 = a2[:, 0].detach()
         if robot_only:
             return x[:, :1] + h1[:, :1] + h2
         return x + h1 + torch.cat([h2, h1[:, agents:]], dim=1)
@@ -540,15 +545,122 @@ def count_parameters(module: nn.Module | None, trainable_only: bool = False) -> 
     return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
 
 
-def radius_and_attention(q: QNetwork, obs: np.ndarray) -> tuple[float, np.ndarray]:
-    """For one robot observation: the radius of ``q``'s head embedding (geodesic ``d(0, z)`` for
-    the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
-    attention layer ``(1 + n + w,)`` (entry 0: itself; then the humans, then the wall nodes)."""
+RADIUS_DEFINITIONS = {
+    "head": "the point the Q head's dueling streams read: the HyperPlanner's E-d output point"
+            " (Euclidean heads: their E-d feature)",
+    "state": "the 32-d state embedding s itself: d(0, exp0(s)) = 2|s| in closed form, the"
+             " radius exp0 gives before the ball's clamp (Euclidean heads: |s|)",
+    "input": "the HyperPlanner's input point exp0(s) as the head computes it, clamped into the"
+             " ball (float32: geodesic radius at most 6.21), so it saturates once |s| > 3.1"
+             " (Euclidean heads: s)",
+    "hidden": "the HyperPlanner's hidden point, after its first hyperbolic linear layer and"
+              " hyperbolic ReLU (Euclidean heads: their first hidden layer)",
+    "curiosity": "HyperCuriosity's feature point phi(s), from its own graph encoder (ICM: its"
+                 " feature vector); only checkpoints that keep the curiosity module have it",
+}
+"""The embeddings whose radius (geodesic distance from the ball's origin; for a Euclidean
+embedding, its norm) :func:`embedding_readings` reads."""
+
+ATTENTION_DEFINITIONS = {
+    "others": "1 - the robot's weight on itself in the first attention layer",
+    "others-layer2": "1 - the robot's weight on itself in the second attention layer",
+    "nearest": "the first layer's weight on the nearest human (smallest surface gap)",
+    "max": "the first layer's largest weight on any one human",
+}
+"""Readings of the attention the robot pays to the crowd, from its row of the Q network's graph
+encoder."""
+
+NEAR_M = 2.0
+"""Centre-to-centre distance (m) within which a human counts as near the robot."""
+
+
+def _ball_radius(p: Tensor, c: float) -> Tensor:
+    return hyp.dist(torch.zeros_like(p), p, c)
+
+
+def _head_points(head: nn.Module, s: Tensor) -> tuple[Tensor, Tensor, Tensor, float | None]:
+    """The input, hidden and output points of a Q head for state embeddings ``s``, and the
+    curvature of the ball they lie in (None: Euclidean)."""
+    if isinstance(head, HyperPlannerHead):
+        c = head.curvature
+        p_in = hyp.expmap0(s, c)
+        p_hidden = hyp.hyp_relu(head.hyp1(p_in, c), c)
+        return p_in, p_hidden, head.hyp2(p_hidden, c), c
+    if isinstance(head, EuclideanHead):
+        hidden = torch.relu(head.lin1(s))
+        return s, hidden, head.lin2(hidden), None
+    hidden = head.features[:2](s)           # DuelingHead: its first layer and ReLU
+    return s, hidden, head.features[2:](hidden), None
+
+
+def embedding_readings(q: QNetwork, obs: np.ndarray,
+                       curiosity: nn.Module | None = None) -> dict[str, np.ndarray]:
+    """For robot observations ``obs`` ``(B, D)``: every radius of :data:`RADIUS_DEFINITIONS`
+    (``radius:<name>``; ``radius:curiosity`` is NaN without a curiosity module that has
+    features), every attention reading of :data:`ATTENTION_DEFINITIONS` (``attention:<name>``;
+    human readings are NaN without humans), ``nearest_gap_m`` (the smallest surface gap to a
+    human, NaN without humans) and ``humans_near`` (humans within :data:`NEAR_M` centre to
+    centre), each ``(B,)`` float64."""
+    obs = np.asarray(obs, np.float32)
+    if obs.ndim != 2:
+        raise ValueError(f"embedding_readings: observations must be (B, D), got shape {obs.shape}")
+    w = q.encoder.wall_nodes
     with torch.no_grad():
-        z = q.head.embed(q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32)))
-        att = q.encoder.last_attention[0].numpy().copy()
-        if isinstance(q.head, HyperPlannerHead):
-            radius = float(hyp.dist(torch.zeros_like(z), z, q.head.curvature)[0])
+        x = torch.as_tensor(obs)
+        s = q.encoder.embed(x)
+        a1 = q.encoder.last_attention.double().numpy()
+        a2 = q.encoder.last_attention_layer2.double().numpy()
+        p_in, p_hidden, p_head, c = _head_points(q.head, s)
+        size = (lambda p: _ball_radius(p, c)) if c is not None else \
+            (lambda p: torch.linalg.vector_norm(p, dim=-1))
+        norm_s = torch.linalg.vector_norm(s, dim=-1)
+        out = {"radius:head": size(p_head), "radius:state": 2 * norm_s if c is not None else norm_s,
+               "radius:input": size(p_in), "radius:hidden": size(p_hidden)}
+        if isinstance(curiosity, HyperCuriosity):
+            out["radius:curiosity"] = _ball_radius(curiosity.features(x), curiosity.curvature)
+        elif curiosity is not None and hasattr(curiosity, "features"):
+            out["radius:curiosity"] = torch.linalg.vector_norm(curiosity.features(x), dim=-1)
         else:
-            radius = float(torch.linalg.vector_norm(z[0]))
-    return radius, att
+            out["radius:curiosity"] = torch.full((len(obs),), float("nan"))
+    read = {k: v.double().numpy() for k, v in out.items()}
+    if w:
+        _, humans, _ = split_walls(x, w)
+    else:
+        _, humans = split_obs(x)
+    humans = humans.double().numpy()
+    n = humans.shape[1]
+    read["attention:others"] = 1.0 - a1[:, 0]
+    read["attention:others-layer2"] = 1.0 - a2[:, 0]
+    if n:
+        centre = np.hypot(humans[..., 0], humans[..., 1])
+        gap = centre - humans[..., 4]
+        nearest = np.argmin(gap, axis=1)
+        on_humans = a1[:, 1:1 + n]
+        read["attention:nearest"] = on_humans[np.arange(len(obs)), nearest]
+        read["attention:max"] = on_humans.max(axis=1)
+        read["nearest_gap_m"] = gap.min(axis=1)
+        read["humans_near"] = (centre <= NEAR_M).sum(axis=1).astype(np.float64)
+    else:
+        nan = np.full(len(obs), np.nan)
+        read.update({"attention:nearest": nan, "attention:max": nan.copy(),
+                     "nearest_gap_m": nan.copy(), "humans_near": np.zeros(len(obs))})
+    return read
+
+
+def radius_and_attention(q: QNetwork, obs: np.ndarray, radius: str = "head") -> tuple[float, np.ndarray]:
+    """For one robot observation: the radius of one of ``q``'s embeddings (``radius``, a key of
+    :data:`RADIUS_DEFINITIONS` but ``curiosity``; default the head's point: geodesic ``d(0, z)``
+    for the HyperPlanner head, ``|z|`` for a Euclidean one) and the robot's row of the first
+    attention layer ``(1 + n + w,)`` (entry 0: itself; then the humans, then the wall nodes)."""
+    if radius not in RADIUS_DEFINITIONS or radius == "curiosity":
+        raise ValueError(f"radius: unknown embedding {radius!r}; one of head, state, input, hidden")
+    with torch.no_grad():
+        s = q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32))
+        att = q.encoder.last_attention[0].numpy().copy()
+        p_in, p_hidden, p_head, c = _head_points(q.head, s)
+        if radius == "state":
+            value = torch.linalg.vector_norm(s, dim=-1) * (2 if c is not None else 1)
+        else:
+            p = {"head": p_head, "input": p_in, "hidden": p_hidden}[radius]
+            value = _ball_radius(p, c) if c is not None else torch.linalg.vector_norm(p, dim=-1)
+    return float(value[0]), att

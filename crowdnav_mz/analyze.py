@@ -30,146 +30,28 @@ from typing import Any, Sequence
 import numpy as np
 
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
+from crowdnav_mz.radius_study import DEFAULT_AGAINST, DEFAULT_RADIUS
+from crowdnav_mz.stats import correlations, fisher_interval, pearson, rankdata, spearman
+
+__all__ = ["correlations", "fisher_interval", "intrinsic_by_goal_distance", "main", "pearson",
+           "rankdata", "scatter_figure", "spearman"]
 
 
-def rankdata(x: np.ndarray) -> np.ndarray:
-    """Ranks ``1 … n`` with ties given their average rank (``scipy.stats.rankdata``)."""
-    from scipy.stats import rankdata as ranks
-
-    return ranks(np.asarray(x, dtype=np.float64), method="average")
-
-
-def _check_pair(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    if len(x) != len(y) or len(x) < 3:
-        raise ValueError(f"need two samples of the same length >= 3, got {len(x)} and {len(y)}")
-    return x, y
-
-
-def pearson(x: np.ndarray, y: np.ndarray) -> float:
-    """Pearson's r (``scipy.stats.pearsonr``); NaN when a sample is constant."""
-    return _correlation("pearsonr", *_check_pair(x, y))
-
-
-def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's ρ, Pearson's r of the average ranks (``scipy.stats.spearmanr``)."""
-    return _correlation("spearmanr", *_check_pair(x, y))
-
-
-def _correlation(name: str, x: np.ndarray, y: np.ndarray) -> float:
-    import warnings
-
-    from scipy import stats
-
-    if np.ptp(x) == 0 or np.ptp(y) == 0:
-        return math.nan
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", stats.ConstantInputWarning)
-        return float(getattr(stats, name)(x, y).statistic)
-
-
-def fisher_interval(r: float, n: int, se: float | None = None) -> tuple[float, float]:
-    """95 % interval of a correlation through Fisher's z (standard error ``1/√(n − 3)`` unless
-    given; with it, the interval ``scipy.stats.pearsonr`` gives for Pearson's r)."""
-    if n <= 3 or not math.isfinite(r):
-        return (math.nan, math.nan)
-    from scipy.stats import norm
-
-    r = min(max(r, -0.9999999), 0.9999999)
-    z = math.atanh(r)
-    se = 1.0 / math.sqrt(n - 3) if se is None else se
-    q = float(norm.ppf(0.975))
-    return (math.tanh(z - q * se), math.tanh(z + q * se))
-
-
-def correlations(x: np.ndarray, y: np.ndarray, groups: np.ndarray | None = None,
-                 n_boot: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """Pearson and Spearman with Fisher-z and (with ``groups``) group-bootstrap intervals: the
-    95 % percentile interval (``scipy.stats.bootstrap``) of the correlations of ``n_boot``
-    resamples of the groups, each resample's steps pooled. It is NaN for a single group, or when
-    ``x`` or ``y`` is constant in a resample (it has no correlation)."""
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    n = len(x)
-    r, rho = pearson(x, y), spearman(x, y)
-    out: dict[str, Any] = {
-        "n": n, "pearson": r, "pearson_ci95": list(fisher_interval(r, n)),
-        "spearman": rho,
-        "spearman_ci95": list(fisher_interval(rho, n, math.sqrt((1 + rho * rho / 2) / (n - 3))
-                                              if n > 3 and math.isfinite(rho) else None)),
-    }
-    if groups is not None:
-        import warnings
-
-        from scipy.stats import DegenerateDataWarning, bootstrap
-
-        ids, group_of = np.unique(np.asarray(groups), return_inverse=True)
-        members = [np.flatnonzero(group_of == k) for k in range(len(ids))]
-
-        def pooled(drawn: np.ndarray) -> np.ndarray:    # the steps of the drawn groups, pooled
-            idx = np.concatenate([members[k] for k in drawn])
-            return np.array([pearson(x[idx], y[idx]), spearman(x[idx], y[idx])])
-
-        low = high = (math.nan, math.nan)                # one group: nothing to resample
-        if len(ids) > 1:
-            # Resamples of the groups (with replacement, as many as there are), percentile
-            # interval; a NaN interval is in the result (scipy's warning of it speaks of BCa).
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DegenerateDataWarning)
-                ci = bootstrap((np.arange(len(ids)),), pooled, n_resamples=n_boot,
-                               vectorized=False, method="percentile",
-                               rng=np.random.default_rng(seed)).confidence_interval
-            low, high = ci.low, ci.high
-        out["groups"] = len(ids)
-        out["pearson_bootstrap_ci95"] = [float(low[0]), float(high[0])]
-        out["spearman_bootstrap_ci95"] = [float(low[1]), float(high[1])]
-    return out
-
-
-def radius_samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int = 100,
-                   first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
-    """Per step of each episode: ``radius``, ``attention_to_others``, ``seed``, ``time_s``."""
-    from crowdnav_mz.agents.networks import radius_and_attention
-    from crowdnav_mz.wrappers import RobotEnv
-
-    q = robot.learner.q
-    env = RobotEnv(scenario, humans=humans, split=split, robot__kinematics="unicycle")
-    robot.bind(env.env)
-    rows: dict[str, list[float]] = {"radius": [], "attention_to_others": [], "seed": [],
-                                    "time_s": []}
-    try:
-        for k in range(episodes):
-            seed = first_seed + k
-            obs, _ = env.reset(seed=seed)
-            robot.reset(seed)
-            t = 0.0
-            while True:
-                radius, att = radius_and_attention(q, obs)
-                rows["radius"].append(radius)
-                rows["attention_to_others"].append(1.0 - float(att[0]))
-                rows["seed"].append(seed)
-                rows["time_s"].append(t)
-                obs, _, term, trunc, info = env.step(robot.act(obs))
-                t = info["time_s"]
-                if term or trunc:
-                    break
-    finally:
-        env.close()
-    return {k: np.asarray(v) for k, v in rows.items()}
-
-
-def scatter_figure(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], title: str):
-    """A :class:`matplotlib.figure.Figure` of ``y`` (the embedding's radius) against ``x`` (the
-    attention to others), one dot per step, the points ``labels`` names (``(index, text)``)
-    ringed and labelled; ``title`` is the second line of the figure's title. 640 × 480 pixels."""
+def scatter_figure(x: np.ndarray, y: np.ndarray, labels: Sequence[tuple[int, str]], title: str,
+                   xlabel: str = "attention to others", ylabel: str = "hyperbolic radius"):
+    """A :class:`matplotlib.figure.Figure` of ``y`` (the embedding's radius) against ``x`` (by
+    default the attention to others), one dot per step, the points ``labels`` names
+    ``(index, text)`` ringed and labelled; ``title`` is the second line of the figure's title.
+    640 × 480 pixels."""
     from matplotlib.figure import Figure
 
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     fig = Figure(figsize=(6.4, 4.8), dpi=100, layout="constrained")
     ax = fig.subplots()
     ax.scatter(x, y, s=5, color="tab:blue", alpha=0.5, linewidths=0)
-    ax.set_xlabel("attention to others")
-    ax.set_ylabel("hyperbolic radius")
-    ax.set_title(f"hyperbolic radius against attention to others\n{title}", fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{ylabel} against {xlabel}\n{title}", fontsize=10)
     ax.grid(True, color="0.9")
     ax.set_axisbelow(True)
     x_mid, y_mid = np.mean(ax.get_xlim()), np.mean(ax.get_ylim())
@@ -241,17 +123,52 @@ def intrinsic_by_goal_distance(resume_path: str, batches: int = 20, seed: int = 
             "all_mean": all_mean, "bands": bands}
 
 
+AGAINST_LABELS = {"attention:others": "attention to others",
+                  "attention:others-layer2": "attention to others, layer 2",
+                  "attention:nearest": "attention to the nearest human",
+                  "attention:max": "largest attention to one human",
+                  "nearest_gap_m": "gap to the nearest human (m)",
+                  "humans_near": "humans within 2 m"}
+ALONG_PAIRS = (("head", "attention:others", "all"), ("head", "nearest_gap_m", "all"),
+               ("state", "attention:others", "all"), ("curiosity", "attention:others", "all"))
+"""The correlations ``radius-study --along`` follows through training."""
+
+
 def main(argv: list[str] | None = None) -> int:
     p = CommandParser(prog="python -m crowdnav_mz.analyze", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
+    from crowdnav_mz.radius_study import AGAINST, RADII, STATES
+
     r = sub.add_parser("radius", help="hyperbolic radius against attention to others")
     r.add_argument("--checkpoint", required=True, help="a trained robot (best.pt / last.pt)")
     r.add_argument("--scenario", default="complex")
     r.add_argument("--humans", default=None, help="crowd model (default: the scenario's)")
     r.add_argument("--episodes", type=int, default=100)
     r.add_argument("--first-seed", type=int, default=0)
+    r.add_argument("--radius", default=DEFAULT_RADIUS, choices=RADII,
+                   help=f"whose radius (default {DEFAULT_RADIUS}; see crowdnav_mz.radius_study)")
+    r.add_argument("--against", default=DEFAULT_AGAINST, choices=AGAINST,
+                   help=f"what it is correlated with (default {DEFAULT_AGAINST})")
+    r.add_argument("--states", default="all", choices=list(STATES),
+                   help="all steps, or only those with a human within 2 m (near)")
     r.add_argument("--out", default=None, help="scatter plot PNG")
     r.add_argument("--json", default=None, help="write the correlations (and samples) as JSON")
+    st = sub.add_parser("radius-study", help="every radius against every attention reading, for"
+                        " trained robots and along training runs")
+    st.add_argument("robots", nargs="*", help="shipped robots' names, checkpoint files or run"
+                    " directories (their best.pt)")
+    st.add_argument("--along", action="append", default=[], metavar="RUN",
+                    help="a run trained with --keep-checkpoints: the correlations of its kept"
+                         " checkpoints along training (repeat for more runs)")
+    st.add_argument("--scenario", default="complex")
+    st.add_argument("--episodes", type=int, default=100, help="test episodes per robot")
+    st.add_argument("--along-episodes", type=int, default=50,
+                    help="test episodes per kept checkpoint")
+    st.add_argument("--along-every", type=int, default=1, help="every N-th kept checkpoint")
+    st.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples per cell")
+    st.add_argument("--markdown", default=None, help="write the tables as Markdown")
+    st.add_argument("--json", default=None, help="write every cell as JSON")
+    st.add_argument("--figure", default=None, help="PNG of the correlations along training")
     b = sub.add_parser("bonus", help="a training run's intrinsic reward by distance to the goal")
     b.add_argument("--resume", required=True, help="the run's resume.pt")
     b.add_argument("--batches", type=int, default=20, help="batches drawn from its replay")
@@ -261,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if a.command == "bonus":
             return _bonus_main(a)
+        if a.command == "radius-study":
+            return _study_main(a)
         return _radius_main(a)
     except USER_ERRORS as exc:
         fail(p, exc)
@@ -269,31 +188,84 @@ def main(argv: list[str] | None = None) -> int:
 def _radius_main(a: argparse.Namespace) -> int:
     from crowdnav_mz.agents.checkpoint import load_robot
     from crowdnav_mz.files import write_json_atomic, write_png
+    from crowdnav_mz.radius_study import STATES, cell, samples
 
     if a.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {a.first_seed}")
     robot = load_robot(a.checkpoint, threads=1)
-    data = radius_samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
-    stats = correlations(data["attention_to_others"], data["radius"], data["seed"])
+    if a.radius == "curiosity" and not (robot.learner.curiosity is not None
+                                        and robot.learner.curiosity_loaded):
+        raise ValueError(f"--radius curiosity: {a.checkpoint!r} has no curiosity module (shipped"
+                         " robots leave it out; a training run's best.pt keeps it)")
+    data = samples(robot, a.scenario, a.humans, a.episodes, a.first_seed)
+    stats = cell(data, a.radius, a.against, a.states)
+    if stats is None:
+        raise ValueError(f"--against {a.against} --states {a.states}: fewer than 3 steps of"
+                         f" {a.episodes} episodes have it")
     stats.update(checkpoint=a.checkpoint, scenario=a.scenario, episodes=a.episodes)
-    print(f"{stats['n']} steps of {a.episodes} episodes: Pearson r = {stats['pearson']:.3f}"
+    print(f"radius of {a.radius} against {a.against} ({a.states} steps):"
+          f" {stats['n']} steps of {a.episodes} episodes: Pearson r = {stats['pearson']:.3f}"
           f" [{stats['pearson_ci95'][0]:.3f}, {stats['pearson_ci95'][1]:.3f}]"
           f" (episode bootstrap [{stats['pearson_bootstrap_ci95'][0]:.3f},"
           f" {stats['pearson_bootstrap_ci95'][1]:.3f}]), Spearman rho = {stats['spearman']:.3f}"
           f" [{stats['spearman_ci95'][0]:.3f}, {stats['spearman_ci95'][1]:.3f}]"
           f" (bootstrap [{stats['spearman_bootstrap_ci95'][0]:.3f},"
           f" {stats['spearman_bootstrap_ci95'][1]:.3f}]); paper: about -0.55")
+    keep = STATES[a.states](data) & np.isfinite(data[a.against])
+    y, x = data[f"radius:{a.radius}"][keep], data[a.against][keep]
     if a.out:
-        order = np.argsort(data["radius"])
+        order = np.argsort(y)
         picks = [int(order[0]), int(order[len(order) // 2]), int(order[-1])]
-        labels = [(i, f"seed {int(data['seed'][i])}, t={data['time_s'][i]:.2f} s") for i in picks]
+        seeds, times = data["seed"][keep], data["time_s"][keep]
+        labels = [(i, f"seed {int(seeds[i])}, t={times[i]:.2f} s") for i in picks]
         title = f"r = {stats['pearson']:.2f}, rho = {stats['spearman']:.2f} ({stats['n']} steps)"
-        write_png(scatter_figure(data["attention_to_others"], data["radius"], labels, title), a.out)
+        xlabel = AGAINST_LABELS[a.against]
+        ylabel = "hyperbolic radius" if a.radius == DEFAULT_RADIUS else f"radius of {a.radius}"
+        write_png(scatter_figure(x, y, labels, title, xlabel, ylabel), a.out)
         print(f"wrote {a.out}", file=sys.stderr)
     if a.json:
-        write_json_atomic(a.json, {**stats, "samples": {k: v.tolist() for k, v in data.items()}})
+        write_json_atomic(a.json, {**stats, "samples": {"radius": y.tolist(), "against": x.tolist(),
+                                                        **{k: v.tolist() for k, v in data.items()}}})
+    return 0
+
+
+def _study_main(a: argparse.Namespace) -> int:
+    from crowdnav_mz import radius_study as rs
+    from crowdnav_mz.files import write_atomically, write_json_atomic, write_png
+    from crowdnav_mz.agents.checkpoint import load_robot_ref as load_robot
+
+    if not a.robots and not a.along:
+        raise ValueError("radius-study: name at least one robot or one --along run")
+    for flag, v in (("--episodes", a.episodes), ("--along-episodes", a.along_episodes),
+                    ("--along-every", a.along_every), ("--n-boot", a.n_boot)):
+        if v < 1:
+            raise ValueError(f"{flag} must be >= 1, got {v}")
+    robots = {}
+    for ref in a.robots:
+        robot = load_robot(ref)
+        print(f"{robot.name}: {a.episodes} episodes of {a.scenario}", file=sys.stderr)
+        robots[robot.name] = rs.table(rs.samples(robot, a.scenario, episodes=a.episodes),
+                                      n_boot=a.n_boot)
+    along = []
+    for run in a.along:
+        along += rs.along_training(run, ALONG_PAIRS, scenario=a.scenario, episodes=a.along_episodes,
+                                   n_boot=a.n_boot, every=a.along_every,
+                                   progress=lambda m: print(m, file=sys.stderr))
+    text = rs.markdown(robots)
+    if along:
+        text += "\n" + rs.along_markdown(along)
+    print(text)
+    if a.markdown:
+        write_atomically(a.markdown, lambda file: file.write(text.encode("utf-8")))
+    if a.json:
+        write_json_atomic(a.json, {"scenario": a.scenario, "robots": robots, "along": along})
+    if a.figure:
+        if not along:
+            raise ValueError("--figure draws the correlations along training: give --along RUN")
+        write_png(rs.along_figure(along), a.figure)
+        print(f"wrote {a.figure}", file=sys.stderr)
     return 0
 
 

@@ -7,7 +7,7 @@ it pays itself, or more) — the robot's row of the first graph-attention layer 
 positions as fading trails, the walls, the obstacle edges a robot with wall nodes sees (a
 diamond at each edge's closest point, joined to the robot, in the same colours of its attention
 to that node), and in a panel the hyperbolic radius of the robot's
-embedding (:mod:`crowdnav_mz.analyze`) over the whole episode with the current step marked: the
+embedding (``--radius``: :mod:`crowdnav_mz.radius_study`) over the whole episode with the current step marked: the
 paper's first figure, for any episode. The episode is a test-split episode (``--seed``), crowd
 ``--humans`` (default: the scenario's).
 
@@ -42,13 +42,18 @@ def attention_colors(weights: np.ndarray) -> np.ndarray:
 
 
 def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: int = 0,
-                   split: str = "test") -> dict[str, Any]:
-    """Run one episode and keep what the frames need, per step (initial state included)."""
+                   split: str = "test", radius: str | None = None) -> dict[str, Any]:
+    """Run one episode and keep what the frames need, per step (initial state included);
+    ``radius`` names the embedding whose radius the panel traces (default
+    :data:`crowdnav_mz.radius_study.DEFAULT_RADIUS`; :data:`~crowdnav_mz.agents.networks.RADIUS_DEFINITIONS`
+    but ``curiosity``)."""
+    from crowdnav_mz.radius_study import DEFAULT_RADIUS
     from crowdnav_mz.agents.networks import HyperPlannerHead, radius_and_attention
     from crowdnav_mz.wrappers import RobotEnv
 
     q = robot.learner.q
     hyperbolic = isinstance(q.head, HyperPlannerHead)
+    radius_of = DEFAULT_RADIUS if radius is None else radius
     env = RobotEnv(scenario, humans=humans, split=split, robot__kinematics="unicycle")
     robot.bind(env.env)
     obs, _ = env.reset(seed=seed)
@@ -58,7 +63,7 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
     event = "running"
     try:
         while True:
-            radius, att = radius_and_attention(q, obs)
+            radius, att = radius_and_attention(q, obs, radius_of)
             n = env.env.n_humans
             steps.append({"positions": w.position.copy(), "heading": float(w.heading[0]),
                           "human_goals": env.env.human_goals.copy(), "attention": att[:1 + n],
@@ -73,7 +78,7 @@ def record_episode(robot, scenario: Any = "complex", humans: Any = None, seed: i
         env.close()
     return {"steps": steps, "event": event, "radii": w.radius.copy(),
             "robot_goal": env.env.robot_goal.copy(), "obstacles": list(w.obstacles),
-            "scenario": env.scenario, "hyperbolic": hyperbolic}
+            "scenario": env.scenario, "hyperbolic": hyperbolic, "radius_of": radius_of}
 
 
 def _seen_walls(env: Any, obs: np.ndarray, att: np.ndarray) -> dict[str, np.ndarray]:
@@ -115,7 +120,8 @@ def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
             text=(f"{ep['scenario'].name}  {label}  t = {s['time_s']:.2f} s",
                   f"self-attention {s['attention'][0]:.2f}" + (f"   {ep['event']}" if last else "")),
             inset={"values": radius, "current": k,
-                   "label": "hyperbolic radius" if ep["hyperbolic"] else "embedding norm"},
+                   "label": ("hyperbolic radius" if ep["hyperbolic"] else "embedding norm")
+                            + f" ({ep.get('radius_of', 'head')})"},
             wall_points=s.get("wall_points"),
             wall_colors=(LOW + np.clip(s["wall_attention"], 0, 1)[:, None] * (HIGH - LOW)
                          if "wall_attention" in s else None)))
@@ -154,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frame", type=int, default=None,
                    help="the step a .png shows (default: the middle of the episode)")
     p.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4: real time)")
+    p.add_argument("--radius", default=None, choices=["head", "state", "input", "hidden"],
+                   help="whose radius the panel traces (default: analyze radius's; see"
+                        " crowdnav_mz.radius_study)")
     a = p.parse_args(argv)
     suffix = Path(a.out).suffix.lower()
     if suffix not in (".gif", ".mp4", ".png"):
@@ -169,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         from crowdnav_mz.rendering import write_gif
 
         robot = load_robot(a.checkpoint, threads=1)
-        ep = record_episode(robot, a.scenario, a.humans, a.seed)
+        ep = record_episode(robot, a.scenario, a.humans, a.seed, radius=a.radius)
         images = frames(ep, f"seed {a.seed}")
         if suffix == ".png":
             k = len(images) // 2 if a.frame is None else a.frame

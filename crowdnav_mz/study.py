@@ -15,37 +15,16 @@ from __future__ import annotations
 import contextlib
 import math
 import sys
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from crowdnav_mz.agents.checkpoint import load_robot_ref as load_robot
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 from crowdnav_mz.cluster import add_ray_options, ray_option_error, ray_session
 
 GEOMETRY_COLORS = {"hyperbolic": "tab:blue", "Euclidean": "tab:red"}
 """Bar colours of the geometries (matplotlib's named colours), in the legend's order."""
-
-
-def load_robot(ref: str):
-    """A robot from a run directory, a checkpoint file or a shipped robot's name."""
-    from crowdnav_mz.agents import checkpoint, shipped
-
-    p = Path(ref)
-    if p.is_dir():
-        if not (p / "best.pt").is_file():
-            raise ValueError(f"{ref!r}: a run directory without best.pt")
-        robot = checkpoint.load_robot(p / "best.pt")
-        robot.name = p.name
-        return robot
-    if p.is_file():
-        robot = checkpoint.load_robot(p)
-        robot.name = p.stem if p.stem not in ("best", "last") else f"{p.parent.name}/{p.stem}"
-        return robot
-    if ref in shipped.available():
-        return checkpoint.load_robot(pretrained=ref)
-    raise ValueError(f"{ref!r} is neither a run directory, a checkpoint file nor a shipped robot"
-                     f" ({', '.join(shipped.available()) or 'none shipped'})")
 
 
 def describe(robot) -> dict[str, Any]:

@@ -66,6 +66,15 @@ def test_the_bootstrap_resamples_whole_groups_and_pools_their_steps():
     assert s["groups"] == 12
     assert s["pearson_bootstrap_ci95"] == pytest.approx(np.percentile(r, [2.5, 97.5]), abs=1e-12)
     assert s["spearman_bootstrap_ci95"] == pytest.approx(np.percentile(rho, [2.5, 97.5]), abs=1e-12)
+    # Tied values (counts of humans, say) take their average rank in each pooled resample.
+    xt = np.round(x).clip(-2, 2)
+    s = correlations(xt, y, groups, n_boot=200, seed=5)
+    draws = np.random.default_rng(5)
+    rho = []
+    for _ in range(200):
+        idx = np.concatenate([members[k] for k in draws.integers(12, size=12)])
+        rho.append(spearman(xt[idx], y[idx]))
+    assert s["spearman_bootstrap_ci95"] == pytest.approx(np.percentile(rho, [2.5, 97.5]), abs=1e-12)
     one = correlations(x, y, np.zeros(len(x)), n_boot=10)        # one group: nothing to resample
     assert one["groups"] == 1 and all(math.isnan(v) for v in one["pearson_bootstrap_ci95"])
 
@@ -101,7 +110,8 @@ def test_radius_command_on_an_untrained_robot(tmp_path, capsys):
     assert "Pearson r" in capsys.readouterr().out
     data = json.loads(js.read_text())
     radius = np.array(data["samples"]["radius"])
-    att = np.array(data["samples"]["attention_to_others"])
+    att = np.array(data["samples"]["against"])
+    assert att.tolist() == data["samples"]["attention:others"]
     assert data["n"] == len(radius) > 2 and np.all(radius >= 0) and np.all((att >= 0) & (att <= 1))
     from PIL import Image
 
