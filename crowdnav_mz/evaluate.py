@@ -78,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="re-evaluate the shipped robots and the ORCA robot on the paper's test"
                         " scenarios and print the paper's tables beside ours (--episodes each)")
     p.add_argument("--markdown", default=None, help="with --paper-tables: also write the tables as Markdown here")
+    p.add_argument("--seeds", action="store_true",
+                   help="with --paper-tables: evaluate every training seed each row's robot ships"
+                        " with (NAME-seedK) and show the mean over seeds, its 95%% interval across"
+                        " seeds and each seed's success rate")
     p.add_argument("--scenario", default=None,
                    help="scenario name or path to a .toml file (default complex; with"
                         " --paper-tables: which of the paper's scenarios, comma-separated, default all)")
@@ -146,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--crowd-cost applies to one robot (--robot, --checkpoint or --pretrained)")
     if args.markdown and not args.paper_tables:
         p.error("--markdown applies to --paper-tables")
+    if args.seeds and not args.paper_tables:
+        p.error("--seeds applies to --paper-tables")
     if args.ray is None:
         return _main(p, args)
     try:
@@ -211,7 +217,7 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
     try:
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
                             progress=not args.no_progress, scenarios=scenarios, ray=args.ray,
-                            batch=args.batch)
+                            batch=args.batch, seeds=args.seeds)
         print(format_tables(rows))
         if args.markdown:
             text = format_tables(rows, markdown=True) + "\n"

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from crowdnav_mz.agents import shipped
 from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.evaluation import evaluate, make_robot
@@ -52,13 +54,49 @@ PAPER: tuple[PaperRow, ...] = (
 )
 
 
+SEED_SUFFIX = "-seed"
+"""A shipped robot ``NAME`` trained again with another training seed ``K`` ships as
+``NAME-seedK`` (its manifest says the seed and the recipe)."""
+
+
+def seed_variants(name: str) -> list[str]:
+    """Shipped robot ``name`` and its other training seeds (``NAME-seedK``), by ``K``."""
+    names = set(shipped.available())
+    if name not in names:
+        return []
+    prefix = f"{name}{SEED_SUFFIX}"
+    others = sorted((int(n[len(prefix):]), n) for n in names
+                    if n.startswith(prefix) and n[len(prefix):].isdigit())
+    return [name] + [n for _, n in others]
+
+
+def across_seeds(values: list[float]) -> dict[str, Any]:
+    """Mean of one figure over training seeds with the 95 % interval of that mean (Student's t
+    over the seeds, ``scipy.stats.t``; NaN for a single seed)."""
+    from scipy.stats import t
+
+    v = np.asarray(values, np.float64)
+    k = len(v)
+    mean = float(v.mean())
+    if k < 2:
+        return {"mean": mean, "ci95": [math.nan, math.nan], "seeds": k}
+    half = float(t.ppf(0.975, k - 1) * v.std(ddof=1) / math.sqrt(k))
+    return {"mean": mean, "ci95": [mean - half, mean + half], "seeds": k}
+
+
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
                  progress: bool = True, scenarios: list[str] | None = None,
-                 ray: str | None = None, batch: int | None = None) -> list[dict[str, Any]]:
+                 ray: str | None = None, batch: int | None = None,
+                 seeds: bool = False) -> list[dict[str, Any]]:
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
     paper's figures (``paper``) and ours (``ours``: the evaluation summary, or ``None`` with a
     ``note``). ``ray``: run the episodes as Ray tasks; ``batch``: episodes a trained robot plays
-    at once (both :func:`crowdnav_mz.evaluation.run_episodes`)."""
+    at once (both :func:`crowdnav_mz.evaluation.run_episodes`).
+
+    With ``seeds``, a row of a trained robot is evaluated for every training seed it ships with
+    (:func:`seed_variants`): ``seeds`` lists each one's robot, training seed and summary, and
+    ``ours`` holds the seed-0 robot's summary plus ``over_seeds``: the success rate, navigation
+    time and average return as :func:`across_seeds` means."""
     if scenarios is not None:
         unknown = sorted(set(scenarios) - set(SCENARIO_TITLES))
         if unknown:
@@ -80,27 +118,41 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
         elif row.robot != "orca" and row.robot not in shipped_names:
             entry["note"] = f"robot {row.robot!r} not shipped"
         else:
-            key = (row.robot, row.scenario)
-            if key not in cache:
-                robot = (make_robot("orca") if row.robot == "orca"
-                         else load_robot(pretrained=row.robot, compile=compile))
-                cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
-                                      progress=progress, workers=workers, ray=ray,
-                                      batch=None if row.robot == "orca" else batch)["summary"]
-                if row.robot != "orca":
-                    m = shipped.manifest(row.robot)
-                    cache[key].update(parameters=m["parameters"], trained_on=m["scenario"],
-                                      training_wall_clock_s=m["wall_clock_s"],
-                                      training_episodes=m["episodes"])
-            entry["ours"] = cache[key]
+            names = seed_variants(row.robot) if seeds and row.robot != "orca" else [row.robot]
+            for name in names:
+                key = (name, row.scenario)
+                if key not in cache:
+                    robot = (make_robot("orca") if name == "orca"
+                             else load_robot(pretrained=name, compile=compile))
+                    cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
+                                          progress=progress, workers=workers, ray=ray,
+                                          batch=None if name == "orca" else batch)["summary"]
+                    if name != "orca":
+                        m = shipped.manifest(name)
+                        cache[key].update(parameters=m["parameters"], trained_on=m["scenario"],
+                                          training_wall_clock_s=m["wall_clock_s"],
+                                          training_episodes=m["episodes"], training_seed=m["seed"])
+            entry["ours"] = dict(cache[(row.robot, row.scenario)])
+            if len(names) > 1 or (seeds and row.robot != "orca"):
+                each = [cache[(n, row.scenario)] for n in names]
+                entry["seeds"] = [{"robot": n, "seed": e["training_seed"], "summary": e}
+                                  for n, e in zip(names, each)]
+                entry["ours"]["over_seeds"] = {
+                    k: across_seeds([e[k] for e in each])
+                    for k in ("success_rate", "navigation_time_s", "average_return")}
         out.append(entry)
     return out
 
 
 def format_tables(rows: list[dict[str, Any]], markdown: bool = False) -> str:
-    """The rows grouped by scenario, paper's figures beside ours."""
+    """The rows grouped by scenario, paper's figures beside ours. Rows evaluated over training
+    seeds (``paper_tables(seeds=True)``) show the means over seeds, the success rate with the
+    95 % interval across seeds, and each seed's success rate."""
+    by_seeds = any("seeds" in r for r in rows)
     cols = ["method", "params (paper / ours)", "nav time s (paper / ours)",
-            "avg return (paper / ours)", "success % (paper)", "success % [95% CI] (ours)"]
+            "avg return (paper / ours)", "success % (paper)",
+            "success % [95% CI] (ours; trained robots: mean over seeds, CI across seeds)"
+            if by_seeds else "success % [95% CI] (ours)"] + (["success % per training seed"] if by_seeds else [])
     blocks = []
     for scenario, title in SCENARIO_TITLES.items():
         group = [r for r in rows if r["scenario"] == scenario]
@@ -109,8 +161,20 @@ def format_tables(rows: list[dict[str, Any]], markdown: bool = False) -> str:
         body = []
         for r in group:
             p, o = r["paper"], r["ours"]
+            per_seed = "–"
             if o is None:
                 ours = ["–", "–", "–", r["note"]]
+            elif "over_seeds" in o:
+                sv = o["over_seeds"]
+                nav, ret, succ = (sv[k]["mean"] for k in ("navigation_time_s", "average_return",
+                                                          "success_rate"))
+                lo, hi = sv["success_rate"]["ci95"]
+                ci = "" if math.isnan(lo) else f" [{100 * lo:.1f}, {100 * hi:.1f}]"
+                ours = [f"{o['parameters']:,}" if "parameters" in o else "–",
+                        "n/a" if math.isnan(nav) else f"{nav:.2f}", f"{ret:.3f}",
+                        f"{100 * succ:.1f}{ci} ({sv['success_rate']['seeds']} seeds)"]
+                per_seed = " / ".join(f"{100 * e['summary']['success_rate']:.1f} (seed {e['seed']})"
+                                      for e in r["seeds"])
             else:
                 lo, hi = o["success_ci95"]
                 nav = o["navigation_time_s"]
@@ -118,7 +182,8 @@ def format_tables(rows: list[dict[str, Any]], markdown: bool = False) -> str:
                         "n/a" if math.isnan(nav) else f"{nav:.2f}", f"{o['average_return']:.3f}",
                         f"{100 * o['success_rate']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"]
             body.append([r["method"], f"{p['params']} / {ours[0]}", f"{p['navigation_time_s']:.2f} / {ours[1]}",
-                         f"{p['average_return']:.3f} / {ours[2]}", f"{p['success_pct']:.1f}", ours[3]])
+                         f"{p['average_return']:.3f} / {ours[2]}", f"{p['success_pct']:.1f}", ours[3]]
+                        + ([per_seed] if by_seeds else []))
         episodes = next((r["ours"]["episodes"] for r in group if r["ours"] is not None), None)
         head = f"{title}" + (f" — ours on {episodes} test episodes" if episodes else "")
         if markdown:

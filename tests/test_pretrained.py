@@ -1,5 +1,6 @@
 """Shipped robots: export with a manifest, loading by name, and the paper-tables command."""
 
+import math
 import shlex
 
 import numpy as np
@@ -141,6 +142,46 @@ def test_paper_tables_put_our_rows_beside_the_papers(run_dir, shipped_dir, tmp_p
     assert "| Hyp²Nav (E=2) | 55K / 55,492 |" in md.read_text()
     with pytest.raises(ValueError, match="no scenario corridor"):
         paper.paper_tables(episodes=1, scenarios=["corridor"])
+
+
+def test_paper_tables_over_training_seeds(run_dir, shipped_dir, tmp_path, capsys):
+    """``--seeds`` evaluates each row's robot and its ``NAME-seedK`` siblings (and nothing else
+    that starts with the name) and shows the mean over seeds with Student's t interval."""
+    pretrained.export(run_dir, "hyp2nav-e2-simple")
+    pretrained.export(run_dir, "hyp2nav-e2-simple-seed2", checkpoint="last.pt")
+    pretrained.export(run_dir, "hyp2nav-e2-simple-seed10")
+    pretrained.export(run_dir, "hyp2nav-e2-simple-seedy")           # not a seed: ignored
+    assert paper.seed_variants("hyp2nav-e2-simple") == ["hyp2nav-e2-simple", "hyp2nav-e2-simple-seed2",
+                                                        "hyp2nav-e2-simple-seed10"]
+    assert paper.seed_variants("hyp2nav-e128-simple") == []
+    rows = paper.paper_tables(episodes=3, progress=False, scenarios=["simple"], seeds=True)
+    e2 = next(r for r in rows if r["method"] == "Hyp²Nav (E=2)")
+    assert [s["robot"] for s in e2["seeds"]] == paper.seed_variants("hyp2nav-e2-simple")
+    assert [s["seed"] for s in e2["seeds"]] == [3, 3, 3]                  # the manifests' seed
+    rates = [s["summary"]["success_rate"] for s in e2["seeds"]]
+    over = e2["ours"]["over_seeds"]["success_rate"]
+    assert over["seeds"] == 3 and over["mean"] == pytest.approx(np.mean(rates))
+    assert e2["ours"]["success_rate"] == rates[0]                          # the seed-0 robot's own
+    orca = next(r for r in rows if r["method"] == "ORCA robot")
+    assert "seeds" not in orca and "over_seeds" not in orca["ours"]
+    text = paper.format_tables(rows)
+    assert "(3 seeds)" in text and "per training seed" in text
+    md = tmp_path / "seeds.md"
+    assert evaluate_main(["--paper-tables", "--seeds", "--scenario", "simple", "--episodes", "2",
+                          "--markdown", str(md), "--no-progress"]) == 0
+    assert "(seed 3) / " in md.read_text()
+    with pytest.raises(SystemExit):
+        evaluate_main(["--pretrained", "hyp2nav-e2-simple", "--seeds", "--no-progress"])
+    assert "--seeds applies to --paper-tables" in capsys.readouterr().err
+
+
+def test_the_interval_across_seeds_is_students_t_of_the_mean():
+    s = paper.across_seeds([0.99, 0.995, 1.0])
+    half = 4.302652729911275 * 0.005 / math.sqrt(3)
+    assert s["mean"] == pytest.approx(0.995) and s["seeds"] == 3
+    assert s["ci95"] == pytest.approx([0.995 - half, 0.995 + half])
+    one = paper.across_seeds([0.9])
+    assert one["mean"] == 0.9 and all(math.isnan(v) for v in one["ci95"])
 
 
 def test_every_paper_row_names_a_known_scenario_and_figures_match_spec():
