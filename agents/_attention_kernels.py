@@ -157,11 +157,7 @@ def pair_attention(left: torch.Tensor, right: torch.Tensor, w2: torch.Tensor, b2
     given, ``key_mask[b, j]``; every row must keep at least one ``j``. ``s`` as in
     :func:`pair_scores`. Pairs left out get weight 0 exactly."""
     if left.device.type != "cpu":
-        e = torch.nn.functional.leaky_relu(pair_scores(left, right, w2, b2), slope)
-        forbidden = ~torch.as_tensor(allowed, device=e.device)
-        if key_mask is not None:
-            forbidden = forbidden | ~key_mask[:, None, :]
-        return torch.softmax(e.masked_fill(forbidden, float("-inf")), -1)
+        return torch_attention(left, right, w2, b2, slope, allowed, key_mask)
     mask_np = _key_mask(key_mask, left.shape[0], right.shape[1])
     if torch.is_grad_enabled() and (left.requires_grad or right.requires_grad or w2.requires_grad
                                     or b2.requires_grad):
@@ -176,6 +172,19 @@ def pair_attention(left: torch.Tensor, right: torch.Tensor, w2: torch.Tensor, b2
     _forward_kernel(l_np, r_np)(l_np, r_np, _np(w2), dt(b2.item()), dt(slope), allowed, mask_np,
                                 scores, weights)
     return torch.from_numpy(weights)
+
+
+def torch_attention(left: torch.Tensor, right: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor,
+                    slope: float, allowed: np.ndarray, key_mask: torch.Tensor | None = None
+                    ) -> torch.Tensor:
+    """:func:`pair_attention` in plain torch on any device (what it runs for tensors that are not
+    on the CPU, e.g. a GPU's; autograd gives the gradients). It stores the ``(B, M, N, H)``
+    hidden layer the kernels avoid."""
+    e = torch.nn.functional.leaky_relu(pair_scores(left, right, w2, b2), slope)
+    forbidden = ~torch.as_tensor(allowed, device=e.device)
+    if key_mask is not None:
+        forbidden = forbidden | ~key_mask[:, None, :]
+    return torch.softmax(e.masked_fill(forbidden, float("-inf")), -1)
 
 
 def _np(t: torch.Tensor) -> np.ndarray:

@@ -84,25 +84,28 @@ def as_arrays(state: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in state.items()}
 
 
-def learner_from_dict(d: dict[str, Any]) -> D3QNLearner:
-    """The learner a robot checkpoint's dict describes, its networks loaded."""
+def learner_from_dict(d: dict[str, Any], device: Any = "cpu") -> D3QNLearner:
+    """The learner a robot checkpoint's dict describes, its networks loaded, on ``device``."""
     from crowdnav_mz.agents.d3qn import D3QNLearner, TrainConfig
     from crowdnav_mz.agents.networks import ModelConfig
     from crowdnav_mz.scenario import RewardSpec
 
     learner = D3QNLearner(ModelConfig(**d["model"]), TrainConfig(**d["train"]),
                           time_step_s=d["time_step_s"], v_pref=d["v_pref"],
-                          reward_weights=RewardSpec(**d["reward_weights"]))
+                          reward_weights=RewardSpec(**d["reward_weights"]), device=device)
     learner.load_networks(d["networks"])
     learner.update_target()
     return learner
 
 
-def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> Checkpoint:
-    """A robot checkpoint (:data:`FORMAT`), its learner rebuilt."""
+def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu",
+                    device: Any = "cpu") -> Checkpoint:
+    """A robot checkpoint (:data:`FORMAT`), its learner rebuilt on ``device`` (the file is read
+    onto ``map_location`` first: the CPU, so a file from any machine loads)."""
     d = load_data(path, FORMAT, map_location)
     try:
-        return Checkpoint(learner_from_dict(d), d["label"], d["scenario"], d["episode"], d["metrics"])
+        return Checkpoint(learner_from_dict(d, device), d["label"], d["scenario"], d["episode"],
+                          d["metrics"])
     except (KeyError, TypeError, RuntimeError) as exc:
         raise ValueError(f"{str(path)!r}: a robot checkpoint with missing or mismatched parts"
                          f" ({type(exc).__name__}: {first_line(exc)})") from None
@@ -110,12 +113,14 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu") -> Check
 
 def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | None = None, *,
                compile: bool = False, threads: int | None = None,
-               map_location: str = "cpu") -> D3QNRobot:
+               map_location: str = "cpu", device: Any = "cpu") -> D3QNRobot:
     """A trained robot (:class:`~crowdnav_mz.agents.d3qn.D3QNRobot`) from a robot checkpoint
     (``best.pt`` / ``last.pt`` of a run; the robot is named by the checkpoint's label) or the
     shipped robot named ``pretrained`` (:mod:`crowdnav_mz.agents.shipped`; named so): exactly one
     of the two. ``threads`` sets torch's CPU threads first; ``compile`` runs the planner through
-    ``torch.compile`` (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.compile`).
+    ``torch.compile`` (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.compile`); ``device`` is where
+    the robot's networks act (:func:`crowdnav_mz.agents.device.resolve_device`: ``auto``, ``cpu``,
+    ``cuda``, ``cuda:N``).
 
     ``ValueError`` for neither or both, for an unknown shipped name and for a file that is not a
     robot checkpoint (:func:`load_checkpoint`); ``FileNotFoundError`` for a missing file."""
@@ -129,7 +134,7 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
     if threads is not None:
         torch.set_num_threads(threads)
     path = checkpoint if pretrained is None else shipped.path(pretrained)
-    ckpt = load_checkpoint(path, map_location)
+    ckpt = load_checkpoint(path, map_location, device)
     robot = D3QNRobot(ckpt.learner, name=ckpt.label if pretrained is None else pretrained)
     if compile:
         robot.learner.compile()

@@ -75,6 +75,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from crowdnav_mz.agents.device import cpu_copy, resolve_device
 from crowdnav_mz.agents.networks import (N_ACTIONS, ROBOT_DIM, ModelConfig, QNetwork, StatePredictor,
                                          count_parameters, make_curiosity)
 from crowdnav_mz.agents.planning import Lookahead
@@ -258,8 +259,12 @@ class D3QNLearner:
 
     def __init__(self, model: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig(), *,
                  time_step_s: float = DEFAULT_TIME_STEP_S, v_pref: float = 1.0,
-                 reward_weights: RewardSpec = RewardSpec()) -> None:
+                 reward_weights: RewardSpec = RewardSpec(), device: Any = "cpu") -> None:
         self.model_config, self.train_config = model, train
+        self.device = resolve_device(device)
+        """Where the networks, the optimisers' state and every tensor of a step live
+        (:func:`crowdnav_mz.agents.device.resolve_device`); batches and observations are moved
+        there, saved states come back to the CPU."""
         self.time_step_s, self.v_pref = float(time_step_s), float(v_pref)
         self.gamma_bar = train.gamma_per_s ** (self.time_step_s * self.v_pref)
         self.lookahead = Lookahead(self.time_step_s, reward_weights, model.wall_nodes)
@@ -273,6 +278,11 @@ class D3QNLearner:
         self.curiosity_loaded = True
         """False when :meth:`load_networks` was given no curiosity weights (a shipped robot): the
         module is then as initialised, not trained."""
+        # built on the CPU (the same initial weights on every device), then moved
+        for module in (self.q, self.q_target, self.predictor, self.curiosity):
+            if module is not None:
+                module.to(self.device)
+        self.lookahead.to(self.device)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=train.lr, fused=True)
         self.predictor_opt = torch.optim.Adam(self.predictor.parameters(), lr=train.predictor_lr, fused=True)
         trainable = [p for p in self.curiosity.parameters() if p.requires_grad] if self.curiosity else []
@@ -383,7 +393,7 @@ class D3QNLearner:
         ``planning_width`` are scored, so the result is that of width-limited planning)."""
         b, d = obs.shape
         humans_next = self.predictor(obs)                                  # (B, n, 5)
-        a = torch.arange(N_ACTIONS).repeat(b)
+        a = torch.arange(N_ACTIONS, device=obs.device).repeat(b)
         obs_a = obs.repeat_interleave(N_ACTIONS, 0)
         hn_a = humans_next.repeat_interleave(N_ACTIONS, 0)
         nxt = self.lookahead.next_observation(obs_a, a, hn_a)
@@ -421,7 +431,9 @@ class D3QNLearner:
             self._pending = []
 
     def _update(self, batch: dict[str, Tensor]) -> dict[str, float]:
-        obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
+        dev = self.device
+        obs, action, reward, done, next_obs = (batch[k].to(dev) for k in
+                                               ("obs", "action", "reward", "done", "next_obs"))
         has_humans = obs.shape[1] > robot_obs_dim(0, self.model_config.wall_nodes)
         learned = self.curiosity_opt is not None
         self.q_opt.zero_grad(set_to_none=True)
@@ -437,15 +449,16 @@ class D3QNLearner:
         if has_humans:
             predictor_half = self._run_beside(self._predictor_step, obs, humans_next)
         q_next, other_intrinsic = self._next_fn(obs, action, all_next, sim_action)
-        cur_loss, r_real, phi = curiosity_half() if learned else (torch.zeros(()), None, None)
+        cur_loss, r_real, phi = curiosity_half() if learned else (torch.zeros((), device=dev), None,
+                                                                  None)
         if learned and sim_next is not None:
             sim_features = sim_half()
         loss, real_loss, sim_loss, intrinsic = self._td_fn(
             q_all, action, sim_action, all_reward, all_done, q_next, r_real, phi, sim_features,
-            other_intrinsic, torch.tensor(self.intrinsic_scale()))
+            other_intrinsic, torch.tensor(self.intrinsic_scale(), device=dev))
         loss.backward()
         self.q_opt.step()
-        pred_loss = predictor_half() if has_humans else torch.zeros(())
+        pred_loss = predictor_half() if has_humans else torch.zeros((), device=dev)
         if has_humans:
             self.predictor_opt.step()
         if learned:
@@ -520,7 +533,7 @@ class D3QNLearner:
         if k:
             with torch.no_grad():
                 sim_action = q_all.detach().topk(k, dim=-1).indices.reshape(-1)   # (B·k,)
-                sim_index = torch.arange(b).repeat_interleave(k)
+                sim_index = torch.arange(b, device=obs.device).repeat_interleave(k)
                 sim_obs, sim_humans = obs[sim_index], humans_next[sim_index]
                 sim_next = la.next_observation(sim_obs, sim_action, sim_humans)
                 sim_reward, sim_done = la.estimate_reward(sim_obs, sim_action, sim_humans)
@@ -539,7 +552,7 @@ class D3QNLearner:
             q_next = _q_select(self.q_target(all_next), best_next)
             if cur is not None and not learned:
                 b, k = obs.shape[0], self.train_config.simulated_width
-                rows = torch.arange(b)
+                rows = torch.arange(b, device=obs.device)
                 index = torch.cat([rows, rows.repeat_interleave(k)]) if k else None
                 acts = torch.cat([action, sim_action]) if k else action
                 other = cur.intrinsic_reward(obs, acts, all_next, index)
@@ -558,7 +571,7 @@ class D3QNLearner:
             if r_real is not None:           # learned curiosity: fresh rewards of this batch
                 intrinsic = r_real
                 if k:
-                    start = phi[torch.arange(b).repeat_interleave(k)]
+                    start = phi[torch.arange(b, device=phi.device).repeat_interleave(k)]
                     intrinsic = torch.cat([r_real, self.curiosity.extra_rewards(start, sim_action, sim_features)])
             elif other_intrinsic is not None:
                 intrinsic = other_intrinsic
@@ -572,7 +585,7 @@ class D3QNLearner:
                       + self.gamma_bar * (1.0 - all_done) * q_next)
         real_loss = F.mse_loss(_q_select(q_all, action), target[:b])
         loss = real_loss
-        sim_loss = torch.zeros(())
+        sim_loss = torch.zeros((), device=q_all.device)
         if k:
             sim_loss = F.mse_loss(q_all.gather(1, sim_action.reshape(b, k)).reshape(-1), target[b:])
             loss = real_loss + sim_loss
@@ -585,14 +598,15 @@ class D3QNLearner:
         Nothing is trained."""
         if self.curiosity is None:
             raise ValueError("this learner has no curiosity module, so no intrinsic rewards")
-        obs, action, reward, done, next_obs = (batch[k] for k in ("obs", "action", "reward", "done", "next_obs"))
+        obs, action, reward, done, next_obs = (batch[k].to(self.device) for k in
+                                               ("obs", "action", "reward", "done", "next_obs"))
         b, k = obs.shape[0], self.train_config.simulated_width
         with torch.no_grad():
             _, _, sim_action, sim_next, all_next, _, _ = self._front(obs, action, reward, done, next_obs)
             if self.curiosity_opt is not None:
                 _, real, phi = self.curiosity.real_step(obs, action, next_obs)
-                sim = (self.curiosity.extra_rewards(phi[torch.arange(b).repeat_interleave(k)], sim_action,
-                                                    self.curiosity.features(sim_next))
+                start = phi[torch.arange(b, device=phi.device).repeat_interleave(k)]
+                sim = (self.curiosity.extra_rewards(start, sim_action, self.curiosity.features(sim_next))
                        if k else real.new_zeros(0))
             else:
                 _, other = self._next(obs, action, all_next, sim_action)
@@ -604,8 +618,10 @@ class D3QNLearner:
 
     # ------------------------------------------------------------------ persistence
     def networks_state(self) -> dict[str, Any]:
-        return {"q": self.q.state_dict(), "predictor": self.predictor.state_dict(),
-                "curiosity": self.curiosity.state_dict() if self.curiosity is not None else None}
+        """The networks' weights, on the CPU (a file saved from any device loads on any)."""
+        return cpu_copy({"q": self.q.state_dict(), "predictor": self.predictor.state_dict(),
+                         "curiosity": self.curiosity.state_dict() if self.curiosity is not None
+                         else None})
 
     def load_networks(self, state: dict[str, Any]) -> None:
         self.q.load_state_dict(state["q"])
@@ -615,11 +631,12 @@ class D3QNLearner:
             self.curiosity.load_state_dict(state["curiosity"])
 
     def training_state(self) -> dict[str, Any]:
-        s = {"networks": self.networks_state(), "q_target": self.q_target.state_dict(),
-             "q_opt": self.q_opt.state_dict(), "predictor_opt": self.predictor_opt.state_dict(),
+        s = {"networks": self.networks_state(), "q_target": cpu_copy(self.q_target.state_dict()),
+             "q_opt": cpu_copy(self.q_opt.state_dict()),
+             "predictor_opt": cpu_copy(self.predictor_opt.state_dict()),
              "updates": self.updates, "intrinsic_mean_ema": self.intrinsic_mean_ema}
         if self.curiosity_opt is not None:
-            s["curiosity_opt"] = self.curiosity_opt.state_dict()
+            s["curiosity_opt"] = cpu_copy(self.curiosity_opt.state_dict())
         return s
 
     def load_training_state(self, s: dict[str, Any]) -> None:
@@ -674,13 +691,14 @@ class D3QNRobot:
         """The planned action for one observation ``(D,)``, or actions ``(B,)`` for a batch
         (:meth:`D3QNLearner.plan_blocks`; a compiled learner: :meth:`D3QNLearner.plan`)."""
         single = np.ndim(obs) == 1
-        x = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32)
+        x = torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32, device=self.learner.device)
         planner = self.learner.plan if self.learner.compiled else self.learner.plan_blocks
-        a = planner(x).numpy()
+        a = planner(x).cpu().numpy()
         return int(a[0]) if single else a
 
     def act_while_training(self, obs: np.ndarray) -> int:
         """The training loop's greedy action for one observation: :meth:`D3QNLearner.plan`, the
         one-pass planner, as training has always acted (compiled with ``--compile``). It
         follows :meth:`act`'s rule; the two differ only in the last bits of their values."""
-        return int(self.learner.plan(torch.as_tensor(obs[None], dtype=torch.float32))[0])
+        return int(self.learner.plan(torch.as_tensor(obs[None], dtype=torch.float32,
+                                                     device=self.learner.device))[0])

@@ -132,6 +132,7 @@ class PairAttention(nn.Module):
                 forbidden = _forbidden_pairs(x.shape[1] - n_walls, n_walls)[: q.shape[1]]
             else:
                 forbidden = _humans_to_robot(q.shape[1], x.shape[1])
+            forbidden = forbidden.to(e.device)
             if key_mask is not None:
                 forbidden = forbidden | ~key_mask[:, None, :]
             a = torch.softmax(e.masked_fill(forbidden, float("-inf")), -1)
@@ -606,10 +607,10 @@ def embedding_readings(q: QNetwork, obs: np.ndarray,
         raise ValueError(f"embedding_readings: observations must be (B, D), got shape {obs.shape}")
     w = q.encoder.wall_nodes
     with torch.no_grad():
-        x = torch.as_tensor(obs)
+        x = torch.as_tensor(obs, device=next(q.parameters()).device)
         s = q.encoder.embed(x)
-        a1 = q.encoder.last_attention.double().numpy()
-        a2 = q.encoder.last_attention_layer2.double().numpy()
+        a1 = q.encoder.last_attention.double().cpu().numpy()
+        a2 = q.encoder.last_attention_layer2.double().cpu().numpy()
         p_in, p_hidden, p_head, c = _head_points(q.head, s)
         size = (lambda p: _ball_radius(p, c)) if c is not None else \
             (lambda p: torch.linalg.vector_norm(p, dim=-1))
@@ -622,7 +623,8 @@ def embedding_readings(q: QNetwork, obs: np.ndarray,
             out["radius:curiosity"] = torch.linalg.vector_norm(curiosity.features(x), dim=-1)
         else:
             out["radius:curiosity"] = torch.full((len(obs),), float("nan"))
-    read = {k: v.double().numpy() for k, v in out.items()}
+    read = {k: v.double().cpu().numpy() for k, v in out.items()}
+    x = x.cpu()
     if w:
         _, humans, _ = split_walls(x, w)
     else:
@@ -655,12 +657,13 @@ def radius_and_attention(q: QNetwork, obs: np.ndarray, radius: str = "head") -> 
     if radius not in RADIUS_DEFINITIONS or radius == "curiosity":
         raise ValueError(f"radius: unknown embedding {radius!r}; one of head, state, input, hidden")
     with torch.no_grad():
-        s = q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32))
-        att = q.encoder.last_attention[0].numpy().copy()
+        s = q.encoder.embed(torch.as_tensor(obs[None], dtype=torch.float32,
+                                            device=next(q.parameters()).device))
+        att = q.encoder.last_attention[0].cpu().numpy().copy()
         p_in, p_hidden, p_head, c = _head_points(q.head, s)
         if radius == "state":
             value = torch.linalg.vector_norm(s, dim=-1) * (2 if c is not None else 1)
         else:
             p = {"head": p_head, "input": p_in, "hidden": p_hidden}[radius]
             value = _ball_radius(p, c) if c is not None else torch.linalg.vector_norm(p, dim=-1)
-    return float(value[0]), att
+    return float(value[0].cpu()), att

@@ -114,6 +114,12 @@ class Lookahead:
         self.rotation = torch.tensor(rot, dtype=torch.float32)
         self.speed_fraction = torch.tensor(speed, dtype=torch.float32)
 
+    def to(self, device: torch.device | str) -> Lookahead:
+        """Keep the action tables on ``device`` (that of the observations it is given)."""
+        self.rotation = self.rotation.to(device)
+        self.speed_fraction = self.speed_fraction.to(device)
+        return self
+
     def displacement(self, obs: Tensor, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Robot velocity ``(B, 2)``, heading ``(B,)`` after the action, and displacement
         ``(B, 2)``, all in the observation frame."""
@@ -204,8 +210,8 @@ class Lookahead:
             collision = (gap < 0).any(-1)
             discomfort = torch.clamp(gap - w.discomfort_dist_m, max=0.0).sum(-1)
         else:
-            collision = torch.zeros(b, dtype=torch.bool)
-            discomfort = torch.zeros(b)
+            collision = torch.zeros(b, dtype=torch.bool, device=obs.device)
+            discomfort = torch.zeros(b, device=obs.device)
         if self.wall_nodes:
             a, e = wall_segments(walls)
             start = torch.zeros_like(p)[:, None, :].expand_as(a)

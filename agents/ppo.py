@@ -176,17 +176,19 @@ def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen,
     norm clipped; returns the mean losses, entropy, approximate KL and clip fraction (NaN when
     no row was active). ``train_actor=False`` fits the critic alone (the loss is the value
     term; the actor and its standard deviation get no gradient): a critic's warm-up under a
-    trained actor."""
+    trained actor. The PPO steps run on the device of ``net``'s parameters."""
     import torch
 
     data = flatten_batches(batches, o)
     if data["adv"].size == 0:
         return {k: math.nan for k in ("policy_loss", "value_loss", "entropy", "approx_kl",
                                       "clip_fraction")}
-    flat = {k: torch.from_numpy(data[k]) for k in ("own", "nb", "mask", "action", "logp", "ret")}
+    dev = next(net.parameters()).device         # the batch goes where the network learns
+    flat = {k: torch.from_numpy(data[k]).to(dev) for k in ("own", "nb", "mask", "action", "logp",
+                                                            "ret")}
     a = data["adv"]
     a = (a - a.mean()) / (a.std() + 1e-8)
-    flat["adv"] = torch.from_numpy(a.astype(np.float32))
+    flat["adv"] = torch.from_numpy(a.astype(np.float32)).to(dev)
     flat["ret"] = flat["ret"].float()
     n = a.size
     mb = max(1, n // o.minibatches)
@@ -194,7 +196,7 @@ def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen,
            "clip_fraction": 0.0}
     steps = 0
     for _ in range(o.epochs):
-        perm = torch.from_numpy(gen.permutation(n))
+        perm = torch.from_numpy(gen.permutation(n)).to(dev)
         for s in range(0, n - mb + 1, mb):
             j = perm[s:s + mb]
             mean, value = net(flat["own"][j], flat["nb"][j], flat["mask"][j])

@@ -14,6 +14,9 @@ Rerun:
   materialised pair tensor); ``ratio`` is reference-style over ``update_ms``. The two compiled
   steps are timed in alternating rounds, then the two eager ones, so that a slow spell of the
   machine hits both of a pair.
+  ``--device cuda`` runs the same on a GPU (the learner's step, the simulated transitions and
+  the curiosity module there; the robot acts there too); run it beside ``--device cpu`` on the
+  same machine to compare.
   ``python benchmarks/train_throughput.py --run runs/DIR`` — summarise a finished (or running)
   run: validation success rate and average return against wall-clock minutes, and the minutes
   until the validation success rate first reached 95 %.
@@ -59,10 +62,12 @@ def summarise_run(run: Path) -> dict:
             "episode_at_95pct": reach["episode"] if reach else None}
 
 
-def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> tuple[float, ...]:
+def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3,
+                 device: str = "cpu") -> tuple[float, ...]:
     """Median ms of one gradient step: compiled as the trainer runs it with ``threads``,
     compiled on one thread, eager with the fused attention kernels, and eager with the
-    reference-style torch attention."""
+    reference-style torch attention, all on ``device`` (on a GPU the "fused" attention is its
+    plain-torch device path, so the last two are the same arithmetic)."""
     import numpy as np
     import torch
 
@@ -84,8 +89,8 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
     learners = []
     for compiled, parallel in ((True, threads >= 2), (True, False), (False, False)):
         torch.manual_seed(0)
-        learner = D3QNLearner()
-        learner.parallel = parallel
+        learner = D3QNLearner(device=device)
+        learner.parallel = parallel and learner.device.type == "cpu"
         if compiled:
             learner.compile()
         learner.update(buf.sample(rng, 100))          # compiles
@@ -111,13 +116,13 @@ def time_updates(scenario: str, threads: int, n: int = 20, rounds: int = 3) -> t
     return tuple(1e3 * statistics.median(t) for t in times)
 
 
-def timed_run(scenario: str, episodes: int, threads: int) -> dict:
+def timed_run(scenario: str, episodes: int, threads: int, device: str = "cpu") -> dict:
     from crowdnav_mz.robot_training import Options, train
 
     with tempfile.TemporaryDirectory() as d:
         o = Options(scenario=scenario, episodes=episodes, out=str(Path(d) / "run"),
                     validate_every=10 ** 9, val_episodes=1, checkpoint_every=10 ** 9,
-                    progress=False, threads=threads)
+                    progress=False, threads=threads, device=device)
         train(o)
         rows = _rows(Path(d) / "run" / "train.csv")
     learned = [r for r in rows if r["td"] not in ("", "nan")]
@@ -141,17 +146,28 @@ def main() -> None:
     p.add_argument("--scenario", default="complex")
     p.add_argument("--episodes", type=int, default=40)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", default="cpu", help="where the learner computes: cpu, cuda, cuda:N"
+                   " or auto (run it once per device, on the same machine, to compare them)")
     p.add_argument("--run", default=None, help="summarise this run directory instead of timing")
     a = p.parse_args()
     if a.run:
         print(json.dumps(summarise_run(Path(a.run)), indent=1))
         return
-    ours, sequential, eager, ref = time_updates(a.scenario, a.threads)
+    import os
+
+    import torch
+
+    from crowdnav_mz.agents.device import resolve_device
+
+    device = resolve_device(a.device)
+    ours, sequential, eager, ref = time_updates(a.scenario, a.threads, device=str(device))
     rec = {"benchmark": "train_throughput", "scenario": a.scenario, "recipe": "hyp2nav E=2 hyper",
            "update_ms": ours, "sequential_update_ms": sequential, "eager_update_ms": eager,
            "reference_style_update_ms": ref, "ratio": ref / ours,
-           **timed_run(a.scenario, a.episodes, a.threads), "threads": a.threads,
-           "machine": platform.processor() or platform.machine()}
+           **timed_run(a.scenario, a.episodes, a.threads, str(device)), "threads": a.threads,
+           "device": str(device),
+           "gpu": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
+           "cpu_cores": os.cpu_count(), "machine": platform.processor() or platform.machine()}
     print(json.dumps(rec, indent=1))
 
 

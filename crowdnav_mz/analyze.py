@@ -29,6 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crowdnav_mz.agents.device import DEVICE_HELP, resolve_device
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 from crowdnav_mz.radius_study import DEFAULT_AGAINST, DEFAULT_RADIUS
 from crowdnav_mz.stats import correlations, fisher_interval, pearson, rankdata, spearman
@@ -151,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"what it is correlated with (default {DEFAULT_AGAINST})")
     r.add_argument("--states", default="all", choices=list(STATES),
                    help="all steps, or only those with a human within 2 m (near)")
+    r.add_argument("--device", default="auto", help=DEVICE_HELP)
     r.add_argument("--out", default=None, help="scatter plot PNG")
     r.add_argument("--json", default=None, help="write the correlations (and samples) as JSON")
     st = sub.add_parser("radius-study", help="every radius against every attention reading, for"
@@ -166,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="test episodes per kept checkpoint")
     st.add_argument("--along-every", type=int, default=1, help="every N-th kept checkpoint")
     st.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples per cell")
+    st.add_argument("--device", default="auto", help=DEVICE_HELP)
     st.add_argument("--markdown", default=None, help="write the tables as Markdown")
     st.add_argument("--json", default=None, help="write every cell as JSON")
     st.add_argument("--figure", default=None, help="PNG of the correlations along training")
@@ -194,7 +197,7 @@ def _radius_main(a: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be >= 1, got {a.episodes}")
     if a.first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {a.first_seed}")
-    robot = load_robot(a.checkpoint, threads=1)
+    robot = load_robot(a.checkpoint, threads=1, device=resolve_device(a.device))
     if a.radius == "curiosity" and not (robot.learner.curiosity is not None
                                         and robot.learner.curiosity_loaded):
         raise ValueError(f"--radius curiosity: {a.checkpoint!r} has no curiosity module (shipped"
@@ -242,16 +245,17 @@ def _study_main(a: argparse.Namespace) -> int:
                     ("--along-every", a.along_every), ("--n-boot", a.n_boot)):
         if v < 1:
             raise ValueError(f"{flag} must be >= 1, got {v}")
+    device = resolve_device(a.device)
     robots = {}
     for ref in a.robots:
-        robot = load_robot(ref)
+        robot = load_robot(ref, device=device)
         print(f"{robot.name}: {a.episodes} episodes of {a.scenario}", file=sys.stderr)
         robots[robot.name] = rs.table(rs.samples(robot, a.scenario, episodes=a.episodes),
                                       n_boot=a.n_boot)
     along = []
     for run in a.along:
         along += rs.along_training(run, ALONG_PAIRS, scenario=a.scenario, episodes=a.along_episodes,
-                                   n_boot=a.n_boot, every=a.along_every,
+                                   n_boot=a.n_boot, every=a.along_every, device=device,
                                    progress=lambda m: print(m, file=sys.stderr))
     text = rs.markdown(robots)
     if along:

@@ -19,6 +19,7 @@ crowd (success, collision, timeout, time), and the crowd with the current robot 
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import asdict, dataclass, replace
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from crowdnav_mz.agents.device import DEVICE_HELP, cpu_copy, resolve_device
 from crowdnav_mz.cli import option
 from crowdnav_mz.human_env import ROBOT_NEAR_MISS
 from crowdnav_mz.runs import Run, check_resume_options
@@ -83,10 +85,11 @@ class Options:
                       cli_default=None)
     resume: bool = option(False, "continue the run in --out from its last finished round")
     threads: int = option(1, "torch CPU threads")
+    device: str = option("auto", DEVICE_HELP + "; not part of the run: --resume may change it")
     progress: bool = option(True, "no progress bar", flag="--no-progress")
 
 
-NOT_RUN_OPTIONS = ("resume", "rounds", "progress", "out")
+NOT_RUN_OPTIONS = ("resume", "rounds", "progress", "out", "device")
 """Options that do not change what a run computes: a resume may change them."""
 
 
@@ -126,9 +129,9 @@ def _seed(*key: int) -> int:
     return int(np.random.SeedSequence(list(key)).generate_state(1)[0])
 
 
-def _start_robot(name: str):
-    """The learner of the starting robot (a shipped name or a robot checkpoint), the episodes it
-    had trained and its label."""
+def _start_robot(name: str, device: Any = "cpu"):
+    """The learner of the starting robot (a shipped name or a robot checkpoint) on ``device``,
+    the episodes it had trained and its label."""
     from crowdnav_mz.agents import shipped
     from crowdnav_mz.agents.checkpoint import load_checkpoint
 
@@ -136,7 +139,7 @@ def _start_robot(name: str):
     if not path.is_file():
         raise ValueError(f"robot_init {name!r} is neither a shipped robot"
                          f" ({', '.join(shipped.available())}) nor a robot checkpoint file")
-    ckpt = load_checkpoint(path)
+    ckpt = load_checkpoint(path, device=device)
     return ckpt.learner, ckpt.episode, ckpt.label
 
 
@@ -168,6 +171,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.wrappers import RobotEnv
 
     _check(o)
+    device = resolve_device(o.device)
     torch.set_num_threads(o.threads)
     scenario = load_scenario(o.scenario, reward__collision=float(o.collision_reward))
     robot_scenario = load_scenario(o.scenario, robot__visible=True)
@@ -181,7 +185,7 @@ def train(o: Options) -> dict[str, Any]:
              resume_format=COTRAIN_RESUME_FORMAT, run_config=run_config, best_key="best_score",
              validate_every=1, checkpoint_every=1, progress=o.progress) as run:
         torch.manual_seed(o.seed)
-        learner, init_episodes, init_label = _start_robot(o.robot_init)
+        learner, init_episodes, init_label = _start_robot(o.robot_init, device)
         if o.robot_batches is not None:
             learner.train_config = replace(learner.train_config,
                                            batches_per_episode=o.robot_batches)
@@ -189,7 +193,9 @@ def train(o: Options) -> dict[str, Any]:
         net, has_critic, crowd_data = crowd_net_from(o.crowd_init)
         hidden = net.hidden
         fresh_critic = not has_critic
-        optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
+        # rollouts act with the CPU net; the PPO epochs run on the device, on a copy
+        train_net = net if device.type == "cpu" else copy.deepcopy(net).to(device)
+        optimizer = torch.optim.Adam(train_net.parameters(), lr=o.lr, eps=1e-5)
         buffer = ReplayBuffer(tc.buffer_size, robot_obs_dim(robot_scenario.n_humans, robot_scenario.robot.wall_nodes))
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xC07]))
         robot_episodes = crowd_updates = agent_steps = 0
@@ -201,6 +207,7 @@ def train(o: Options) -> dict[str, Any]:
             rng.bit_generator.state = st["rng"]
             torch.set_rng_state(st["torch_rng"])
             net.load_state_dict(st["net"])
+            train_net.load_state_dict(st["net"])
             optimizer.load_state_dict(st["optimizer"])
             robot_episodes, crowd_updates = st["robot_episodes"], st["crowd_updates"]
             agent_steps, fresh_critic = st["agent_steps"], st["fresh_critic"]
@@ -254,7 +261,8 @@ def train(o: Options) -> dict[str, Any]:
                 for u in range(warm + o.crowd_updates):
                     update = crowd_updates + u
                     losses, stats, _, _ = crowd_update(net, optimizer, [vec], walls, o, update,
-                                                       run.out, train_actor=u >= warm)
+                                                       run.out, train_actor=u >= warm,
+                                                       train_net=train_net)
                     if u >= warm:
                         stats_all.append(stats)
                         losses_all.append(losses)
@@ -319,7 +327,7 @@ def train(o: Options) -> dict[str, Any]:
             run.checkpoint(done, {"learner": learner.training_state(),
                                   "buffer": as_tensors(buffer.state_dict()),
                                   "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                                  "net": net.state_dict(), "optimizer": optimizer.state_dict(),
+                                  "net": net.state_dict(), "optimizer": cpu_copy(optimizer.state_dict()),
                                   "robot_episodes": robot_episodes, "crowd_updates": crowd_updates,
                                   "agent_steps": agent_steps, "fresh_critic": fresh_critic})
     return {"rounds": o.rounds, "robot_episodes": robot_episodes, "crowd_updates": crowd_updates,

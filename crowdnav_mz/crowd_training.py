@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import copy
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -15,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from crowdnav_mz.agents.device import DEVICE_HELP, cpu_copy, resolve_device
 from crowdnav_mz.cli import option
 from crowdnav_mz.human_env import ROBOT_NEAR_MISS
 from crowdnav_mz.runs import Run, check_resume_options
@@ -89,10 +91,11 @@ class Options:
                       cli_default=None)
     resume: bool = option(False, "continue the run in --out from its last checkpoint")
     threads: int = option(1, "torch CPU threads")
+    device: str = option("auto", DEVICE_HELP + "; not part of the run: --resume may change it")
     progress: bool = option(True, "no progress bar", flag="--no-progress")
 
 
-NOT_RUN_OPTIONS = ("resume", "updates", "progress", "out", "num_cpus")
+NOT_RUN_OPTIONS = ("resume", "updates", "progress", "out", "num_cpus", "device")
 """Options that do not change what a run computes: left out of its saved configuration, so a
 resume may change them."""
 LATER_OPTIONS = {"robots": "", "robot_near_miss": ROBOT_NEAR_MISS, "human_near_miss": 0.0,
@@ -198,6 +201,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.scenario import load_scenario
 
     _check(o)
+    device = resolve_device(o.device)
     torch.set_num_threads(o.threads)
     scenarios = [load_scenario(n, **scenario_overrides(o)) for n in scenario_names(o)]
     label = ",".join(sc.name for sc in scenarios)
@@ -209,12 +213,15 @@ def train(o: Options) -> dict[str, Any]:
         torch.manual_seed(o.seed)
         net = (CrowdPolicyNet(hidden=o.hidden) if o.init is None
                else crowd_net_from(o.init, o.hidden)[0])
-        optimizer = torch.optim.Adam(net.parameters(), lr=o.lr, eps=1e-5)
+        # rollouts act with the CPU net; the PPO epochs run on the device, on a copy
+        train_net = net if device.type == "cpu" else copy.deepcopy(net).to(device)
+        optimizer = torch.optim.Adam(train_net.parameters(), lr=o.lr, eps=1e-5)
         agent_steps = 0
         st = run.load()
         if st is not None:
             check_resume_options({**LATER_OPTIONS, **st["run_config"]}, run_config, run.out)
             net.load_state_dict(st["net"])
+            train_net.load_state_dict(st["net"])
             optimizer.load_state_dict(st["optimizer"])
             agent_steps = st["agent_steps"]
         run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train crowd on {label}")
@@ -234,7 +241,7 @@ def train(o: Options) -> dict[str, Any]:
                           human_near_miss=o.human_near_miss, near_miss_m=o.near_miss_m)
         for update in range(run.start, o.updates):
             losses, stats, t_roll, t_learn = crowd_update(net, optimizer, vecs, walls, o, update,
-                                                          run.out)
+                                                          run.out, train_net=train_net)
             done = update + 1
             agent_steps += stats["agent_steps"]
             row = {"update": done, "agent_steps": agent_steps, "episodes": stats["humans_done"],
@@ -264,13 +271,13 @@ def train(o: Options) -> dict[str, Any]:
                                                     {"validation": run.last_validation}, config,
                                                     critic=True))
                 run.checkpoint(done, {"agent_steps": agent_steps, "net": net.state_dict(),
-                                      "optimizer": optimizer.state_dict()})
+                                      "optimizer": cpu_copy(optimizer.state_dict())})
     return {"updates": o.updates, "agent_steps": agent_steps, "best_validation_score": run.best,
             "validation": run.last_validation, "wall_s": run.elapsed(), "out": str(run.out)}
 
 
 def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o: Any,
-                 update: int, out: Any, train_actor: bool = True
+                 update: int, out: Any, train_actor: bool = True, train_net: Any = None
                  ) -> tuple[dict[str, float], dict[str, Any], float, float]:
     """PPO update ``update`` of the crowd: one rollout in each of ``vecs`` (vector envs of
     :func:`crowdnav_mz.human_env.make_vec_env`, with their scenarios' ``walls``), then the PPO
@@ -278,7 +285,9 @@ def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o:
     exactly what an unbroken one would. Returns the losses, the pooled rollout statistics and
     the times the rollout and the learning began (``time.perf_counter``);
     ``FloatingPointError`` naming the run directory ``out`` on a non-finite loss.
-    ``train_actor=False`` fits the critic alone (:func:`crowdnav_mz.agents.ppo.ppo_update`)."""
+    ``train_actor=False`` fits the critic alone (:func:`crowdnav_mz.agents.ppo.ppo_update`).
+    ``train_net``: the copy of ``net`` that learns on another device (``optimizer`` is its);
+    the CPU ``net`` collects the rollouts and gets the learned weights back after the epochs."""
     import torch
 
     from crowdnav_mz.agents.ppo import collect, ppo_update
@@ -288,7 +297,10 @@ def crowd_update(net: Any, optimizer: Any, vecs: list[Any], walls: list[Any], o:
     t_roll = time.perf_counter()
     batches = [collect(v, net, o, update, gen, w, i) for i, (v, w) in enumerate(zip(vecs, walls))]
     t_learn = time.perf_counter()
-    losses = ppo_update(net, optimizer, batches, o, gen, train_actor)
+    learner = net if train_net is None else train_net
+    losses = ppo_update(learner, optimizer, batches, o, gen, train_actor)
+    if learner is not net:
+        net.load_state_dict(learner.state_dict())
     bad = [k for k, v in losses.items() if not math.isfinite(v)]
     if bad:
         raise FloatingPointError(f"update {update + 1}: non-finite {', '.join(bad)}; the"

@@ -54,6 +54,7 @@ from __future__ import annotations
 import argparse
 
 from crowdnav_mz.agents.checkpoint import load_robot
+from crowdnav_mz.agents.device import DEVICE_HELP, playing_device
 from crowdnav_mz.cli import USER_ERRORS, CommandParser, fail
 from crowdnav_mz.cluster import add_ray_options, ray_option_error, ray_session
 from crowdnav_mz.evaluation import (DEFAULT_BATCH, episode_trajectory, evaluate, format_summary,
@@ -112,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
                         " one, and more threads only wait on each other)")
     p.add_argument("--workers", type=int, default=1,
                    help="processes that run blocks of episodes (same results for any number)")
+    p.add_argument("--device", default="auto",
+                   help=DEVICE_HELP + "; a trained robot's planner runs there (--workers and"
+                        " --ray play on the CPU)")
     p.add_argument("--batch", type=int, default=None,
                    help="episodes a trained robot plays at once in a batched world, one planner"
                         f" call per step for all (default {DEFAULT_BATCH}; 1: one by one; same"
@@ -168,8 +172,9 @@ def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     args.scenario = args.scenario or "complex"
     try:
         if args.pretrained or args.checkpoint:
+            device = playing_device(args.device, args.workers > 1 or args.ray is not None)
             robot = load_robot(args.checkpoint, args.pretrained, compile=args.compile,
-                               threads=args.threads)
+                               threads=args.threads, device=device)
         else:
             robot = make_robot(args.robot or "orca")
         crowds = [None] if args.humans is None else [c.strip() for c in args.humans.split(",")]
@@ -215,9 +220,10 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
         p.error("--paper-tables evaluates against each scenario's own crowd (ORCA); use"
                 " --pretrained NAME --humans … for other crowds")
     try:
+        device = playing_device(args.device, args.workers > 1 or args.ray is not None)
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
                             progress=not args.no_progress, scenarios=scenarios, ray=args.ray,
-                            batch=args.batch, seeds=args.seeds)
+                            batch=args.batch, seeds=args.seeds, device=device)
         print(format_tables(rows))
         if args.markdown:
             text = format_tables(rows, markdown=True) + "\n"

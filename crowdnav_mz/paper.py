@@ -87,11 +87,12 @@ def across_seeds(values: list[float]) -> dict[str, Any]:
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
                  progress: bool = True, scenarios: list[str] | None = None,
                  ray: str | None = None, batch: int | None = None,
-                 seeds: bool = False) -> list[dict[str, Any]]:
+                 seeds: bool = False, device: Any = "cpu") -> list[dict[str, Any]]:
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
     paper's figures (``paper``) and ours (``ours``: the evaluation summary, or ``None`` with a
     ``note``). ``ray``: run the episodes as Ray tasks; ``batch``: episodes a trained robot plays
-    at once (both :func:`crowdnav_mz.evaluation.run_episodes`).
+    at once (both :func:`crowdnav_mz.evaluation.run_episodes`); ``device``: where the trained
+    robots plan (:func:`crowdnav_mz.agents.device.resolve_device`).
 
     With ``seeds``, a row of a trained robot is evaluated for every training seed it ships with
     (:func:`seed_variants`): ``seeds`` lists each one's robot, training seed and summary, and
@@ -123,7 +124,7 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
                 key = (name, row.scenario)
                 if key not in cache:
                     robot = (make_robot("orca") if name == "orca"
-                             else load_robot(pretrained=name, compile=compile))
+                             else load_robot(pretrained=name, compile=compile, device=device))
                     cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
                                           progress=progress, workers=workers, ray=ray,
                                           batch=None if name == "orca" else batch)["summary"]

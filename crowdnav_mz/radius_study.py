@@ -159,8 +159,8 @@ def kept_checkpoints(run_dir: str | Path) -> list[tuple[int, Path]]:
 
 def along_training(run_dir: str | Path, pairs: Iterable[tuple[str, str, str]], *,
                    scenario: Any = "complex", episodes: int = 50, n_boot: int = 1000,
-                   every: int = 1, progress: Callable[[str], None] | None = None
-                   ) -> list[dict[str, Any]]:
+                   every: int = 1, progress: Callable[[str], None] | None = None,
+                   device: Any = "cpu") -> list[dict[str, Any]]:
     """The correlations ``pairs`` (radius, against, states) of every ``every``-th kept
     checkpoint of ``run_dir`` (and its last), each robot played on the same ``episodes`` test
     episodes; rows carry ``episode``."""
@@ -173,7 +173,7 @@ def along_training(run_dir: str | Path, pairs: Iterable[tuple[str, str, str]], *
     for episode, path in chosen:
         if progress:
             progress(f"{path}")
-        data = samples(load_robot(path, threads=1), scenario, episodes=episodes)
+        data = samples(load_robot(path, threads=1, device=device), scenario, episodes=episodes)
         cells = table(data, radii=sorted({r for r, _, _ in pairs}),
                       against=sorted({a for _, a, _ in pairs}),
                       states=sorted({st for _, _, st in pairs}), n_boot=n_boot)

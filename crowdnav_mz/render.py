@@ -160,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frame", type=int, default=None,
                    help="the step a .png shows (default: the middle of the episode)")
     p.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4: real time)")
+    p.add_argument("--device", default="auto", help="where the robot's planner runs: auto (a"
+                   " CUDA GPU when torch sees one, else the CPU), cpu, cuda or cuda:N")
     p.add_argument("--radius", default=None, choices=["head", "state", "input", "hidden"],
                    help="whose radius the panel traces (default: analyze radius's; see"
                         " crowdnav_mz.radius_study)")
@@ -175,9 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--fps must be > 0, got {a.fps}")
     try:
         from crowdnav_mz.agents.checkpoint import load_robot
+        from crowdnav_mz.agents.device import resolve_device
         from crowdnav_mz.rendering import write_gif
 
-        robot = load_robot(a.checkpoint, threads=1)
+        robot = load_robot(a.checkpoint, threads=1, device=resolve_device(a.device))
         ep = record_episode(robot, a.scenario, a.humans, a.seed, radius=a.radius)
         images = frames(ep, f"seed {a.seed}")
         if suffix == ".png":

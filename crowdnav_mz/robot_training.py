@@ -18,6 +18,7 @@ import numpy as np
 
 from crowdnav_mz import cli
 from crowdnav_mz.cli import option
+from crowdnav_mz.agents.device import DEVICE_HELP, resolve_device
 from crowdnav_mz.runs import KEPT_DIR, RESUME_FILE, Run, check_resume_options
 from crowdnav_mz.spaces import N_ACTIONS
 
@@ -110,13 +111,14 @@ class Options:
     threads: int = option(
         2, "CPU threads: 2 or more run the curiosity and predictor parts of each gradient step"
            " beside the Q part, each with threads // 2 torch threads (the same results as 1)")
+    device: str = option("auto", DEVICE_HELP + "; not part of the run: --resume may change it")
     compile: bool = option(
         True, "run the training step and the planner through torch.compile (default on; the"
               " first episodes wait about a minute for it)")
     progress: bool = option(True, "no progress bar", flag="--no-progress")
 
 
-NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile", "keep_checkpoints")
+NOT_RUN_OPTIONS = ("resume", "episodes", "progress", "out", "compile", "keep_checkpoints", "device")
 """Options that do not change what a run computes: left out of its saved configuration, so a
 resume may change them."""
 
@@ -354,6 +356,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.wrappers import RobotEnv
 
     check_options(o)
+    device = resolve_device(o.device)
     torch.set_num_threads(max(1, o.threads // 2))
     scenarios = load_scenarios(o.scenario, o.discomfort)
     scenario, k = scenarios[0], len(scenarios)
@@ -377,8 +380,10 @@ def train(o: Options) -> dict[str, Any]:
              progress=o.progress) as run:
         torch.manual_seed(o.seed)
         learner = D3QNLearner(mc, tc, time_step_s=scenario.time_step_s,
-                              v_pref=scenario.robot.v_pref_mps, reward_weights=scenario.reward)
-        learner.parallel = o.threads >= 2
+                              v_pref=scenario.robot.v_pref_mps, reward_weights=scenario.reward,
+                              device=device)
+        # the second thread splits a CPU step; a GPU runs each half's kernels in turn anyway
+        learner.parallel = o.threads >= 2 and device.type == "cpu"
         if o.compile:
             learner.compile()
         envs = [RobotEnv(sc, humans=o.humans, split="train") for sc in scenarios]
@@ -410,7 +415,8 @@ def train(o: Options) -> dict[str, Any]:
         label = _label(mc)
         names = "+".join(sc.name for sc in scenarios)
         run.begin(st, TRAIN_FIELDS, VAL_FIELDS, f"train {label} on {names}")
-        run.write_config({**run_config, "label": label, "parameters": learner.parameter_counts(),
+        run.write_config({**run_config, "label": label, "device": str(device),
+                          "parameters": learner.parameter_counts(),
                           "commits": _commits(run)})
         scenario_dict = scenario_to_dict(scenario) if k == 1 else {
             "name": names, "crowd": {"policy": "+".join(dict.fromkeys(sc.crowd.policy for sc in scenarios))},

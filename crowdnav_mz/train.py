@@ -55,6 +55,12 @@ and hides the TensorBoard events logged after it (each step is logged once), and
 to do. A full disk, an
 ``--out`` that is a file or a ``resume.pt`` that is not this trainer's is one line of error.
 
+``--device auto|cpu|cuda[:N]`` (default ``auto``: a CUDA GPU when torch sees one): where the
+learner's networks, its training step and its planner compute
+(:mod:`crowdnav_mz.agents.device`); files are saved from the CPU and load on any machine, and a
+run may be resumed on another device (it goes on from the same state; its numbers then round as
+that device's kernels do).
+
 ``--threads N`` (default 2): with N ≥ 2 the curiosity module's and the state predictor's parts of
 each gradient step run on a second thread beside the Q network's part
 (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.update`), and each of the two threads uses N // 2
