@@ -3,21 +3,26 @@
 ``python -m crowdnav_mz.analyze radius --checkpoint PATH --episodes N`` — does the hyperbolic
 radius track how hard the situation is?
 
-For every step of ``N`` test episodes of a trained robot, the radius of its hyperbolic
-embedding — the geodesic distance ``d(0, z) = 2/√c · artanh(√c |z|)`` of the HyperPlanner head's
-point ``z`` from the origin of the Poincaré ball (for a Euclidean head: ``|z|``) — and the
-attention it pays to others: ``1 −`` the weight of its own node in the robot's row of the first
-graph-attention layer. The paper reports a correlation of about −0.55 between the two (more
-attention to the crowd, closer to the origin: less certain).
+For every step of ``N`` test episodes of a trained robot, the radius of one of its embeddings
+(``--radius``, default ``state``: the 32-d state embedding ``s`` as a point of the Poincaré ball,
+``d(0, exp0(s)) = 2|s|``; ``head`` is the HyperPlanner's E-d output point, ``input`` the clamped
+point the head computes, ``hidden`` its hidden point, ``curiosity`` HyperCuriosity's feature
+point; :data:`crowdnav_mz.agents.networks.RADIUS_DEFINITIONS`) against one reading of the
+situation (``--against``, default the attention the robot pays to others: ``1 −`` the weight of
+its own node in its row of the first graph-attention layer; also the second layer, the nearest
+human, the largest weight on one human, the gap to the nearest human, the humans within 2 m),
+over every step or only those with a human within 2 m (``--states near``). The paper reports a
+correlation of about −0.55 (more attention to the crowd, closer to the origin: less certain);
+``docs/radius_study.md`` measures every reading on the shipped robots and along training
+(``python -m crowdnav_mz.analyze radius-study``, :mod:`crowdnav_mz.radius_study`).
 
 Printed (and written with ``--json``): Pearson's r with a 95 % Fisher-z interval (both as
 ``scipy.stats.pearsonr`` computes them), Spearman's ρ (``scipy.stats.spearmanr``: Pearson on
 average ranks) with a Fisher-z interval using the Bonett–Wright standard error
 ``√((1 + ρ²/2)/(n − 3))``, and for both a 95 % bootstrap interval that resamples whole episodes
 (``scipy.stats.bootstrap``; steps of one episode are not independent, so the Fisher intervals
-are optimistic). ``--out``
-writes a scatter plot (PNG) with the states of smallest, median and largest radius marked and
-labelled (episode seed, time).
+are optimistic; :mod:`crowdnav_mz.stats`). ``--out`` writes a scatter plot (PNG) with the states
+of smallest, median and largest radius marked and labelled (episode seed, time).
 """
 
 from __future__ import annotations
@@ -130,8 +135,9 @@ AGAINST_LABELS = {"attention:others": "attention to others",
                   "attention:max": "largest attention to one human",
                   "nearest_gap_m": "gap to the nearest human (m)",
                   "humans_near": "humans within 2 m"}
-ALONG_PAIRS = (("head", "attention:others", "all"), ("head", "nearest_gap_m", "all"),
-               ("state", "attention:others", "all"), ("curiosity", "attention:others", "all"))
+ALONG_PAIRS = (("head", "attention:others", "all"), ("state", "attention:others", "all"),
+               ("state", "nearest_gap_m", "all"), ("state", "humans_near", "all"),
+               ("curiosity", "attention:others", "all"))
 """The correlations ``radius-study --along`` follows through training."""
 
 
@@ -169,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--along-every", type=int, default=1, help="every N-th kept checkpoint")
     st.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples per cell")
     st.add_argument("--device", default="auto", help=DEVICE_HELP)
+    st.add_argument("--controls", action="store_true",
+                    help="also each robot's model freshly initialised, read on the same states:"
+                         " what the architecture gives before training")
     st.add_argument("--markdown", default=None, help="write the tables as Markdown")
     st.add_argument("--json", default=None, help="write every cell as JSON")
     st.add_argument("--figure", default=None, help="PNG of the correlations along training")
@@ -230,7 +239,8 @@ def _radius_main(a: argparse.Namespace) -> int:
         print(f"wrote {a.out}", file=sys.stderr)
     if a.json:
         write_json_atomic(a.json, {**stats, "samples": {"radius": y.tolist(), "against": x.tolist(),
-                                                        **{k: v.tolist() for k, v in data.items()}}})
+                                                        **{k: v.tolist() for k, v in data.items()
+                                                           if k != "obs"}}})
     return 0
 
 
@@ -250,8 +260,11 @@ def _study_main(a: argparse.Namespace) -> int:
     for ref in a.robots:
         robot = load_robot(ref, device=device)
         print(f"{robot.name}: {a.episodes} episodes of {a.scenario}", file=sys.stderr)
-        robots[robot.name] = rs.table(rs.samples(robot, a.scenario, episodes=a.episodes),
-                                      n_boot=a.n_boot)
+        data = rs.samples(robot, a.scenario, episodes=a.episodes)
+        robots[robot.name] = rs.table(data, n_boot=a.n_boot)
+        if a.controls:
+            robots[f"{robot.name}, untrained"] = rs.table(rs.untrained_control(robot, data),
+                                                          n_boot=a.n_boot)
     along = []
     for run in a.along:
         along += rs.along_training(run, ALONG_PAIRS, scenario=a.scenario, episodes=a.along_episodes,

@@ -48,8 +48,10 @@ STATES: dict[str, Callable[[dict[str, np.ndarray]], np.ndarray]] = {
 """Which steps enter a correlation: every step, or the steps with a human within
 :data:`~crowdnav_mz.agents.networks.NEAR_M` of the robot."""
 
-DEFAULT_RADIUS = "head"
-"""The radius ``analyze radius`` and the render's trace read unless told otherwise."""
+DEFAULT_RADIUS = "state"
+"""The radius ``analyze radius`` and the render's trace read unless told otherwise: the state
+embedding's, the one under which the paper's correlation shows on the shipped robots
+(``docs/radius_study.md``)."""
 
 DEFAULT_AGAINST = "attention:others"
 """What ``analyze radius`` correlates it with unless told otherwise."""
@@ -62,7 +64,8 @@ def samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int 
             first_seed: int = 0, split: str = "test") -> dict[str, np.ndarray]:
     """Play ``episodes`` episodes (seeds ``first_seed …``) and read, at every step before the
     robot acts, :func:`~crowdnav_mz.agents.networks.embedding_readings` of its observation;
-    also ``seed``, ``time_s`` and ``step``. Each value ``(steps,)``."""
+    also ``seed``, ``time_s`` and ``step`` (each ``(steps,)``) and the observations ``obs``
+    ``(steps, D)``."""
     from crowdnav_mz.agents.networks import embedding_readings
     from crowdnav_mz.wrappers import RobotEnv
 
@@ -89,11 +92,26 @@ def samples(robot, scenario: Any = "complex", humans: Any = None, episodes: int 
                 times.append(info["time_s"])
             read = embedding_readings(q, np.stack(seen), curiosity)
             read.update(seed=np.full(len(seen), seed, np.float64), time_s=np.asarray(times),
-                        step=np.arange(len(seen), dtype=np.float64))
+                        step=np.arange(len(seen), dtype=np.float64), obs=np.stack(seen))
             parts.append(read)
     finally:
         env.close()
     return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+
+def untrained_control(robot, data: dict[str, np.ndarray], seed: int = 0) -> dict[str, np.ndarray]:
+    """The readings of a freshly initialised network of ``robot``'s model (torch seed ``seed``)
+    on the same states (``data`` from :func:`samples`): what the architecture alone gives,
+    before any training. Its attention readings are its own."""
+    import torch
+
+    from crowdnav_mz.agents.d3qn import D3QNLearner
+    from crowdnav_mz.agents.networks import embedding_readings
+
+    torch.manual_seed(seed)
+    fresh = D3QNLearner(robot.learner.model_config)
+    read = embedding_readings(fresh.q, data["obs"], fresh.curiosity)
+    return {**{k: v for k, v in data.items() if k not in read}, **read}
 
 
 def cell(data: dict[str, np.ndarray], radius: str, against: str, states: str = "all",

@@ -121,7 +121,7 @@ def frames(ep: dict[str, Any], label: str = "") -> list[np.ndarray]:
                   f"self-attention {s['attention'][0]:.2f}" + (f"   {ep['event']}" if last else "")),
             inset={"values": radius, "current": k,
                    "label": ("hyperbolic radius" if ep["hyperbolic"] else "embedding norm")
-                            + f" ({ep.get('radius_of', 'head')})"},
+                            + f" ({ep['radius_of']})"},
             wall_points=s.get("wall_points"),
             wall_colors=(LOW + np.clip(s["wall_attention"], 0, 1)[:, None] * (HIGH - LOW)
                          if "wall_attention" in s else None)))

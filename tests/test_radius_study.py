@@ -111,11 +111,15 @@ def test_radius_study_command_on_robots_and_along_a_run(tmp_path, scenario_file,
     assert "has no kept checkpoints" in capsys.readouterr().err
     md, js, fig = tmp_path / "study.md", tmp_path / "study.json", tmp_path / "along.png"
     assert main(["radius-study", str(run), "--along", str(run), "--scenario", str(sc),
-                 "--episodes", "3", "--along-episodes", "2", "--n-boot", "20",
+                 "--episodes", "3", "--along-episodes", "2", "--n-boot", "20", "--controls",
                  "--markdown", str(md), "--json", str(js), "--figure", str(fig)]) == 0
     data = json.loads(js.read_text())
-    (cells,) = data["robots"].values()
+    assert list(data["robots"]) == ["run", "run, untrained"]
+    cells, fresh = data["robots"].values()
     assert {c["radius"] for c in cells} == set(rs.RADII)      # a run's best.pt keeps curiosity
+    # the control reads the same states with an untrained network of the model
+    assert [c["n"] for c in fresh] == [c["n"] for c in cells]
+    assert [c["pearson"] for c in fresh] != [c["pearson"] for c in cells]
     assert {c["against"] for c in cells} <= set(rs.AGAINST)
     assert sorted({r["episode"] for r in data["along"]}) == [2, 4]
     assert "| head | attention:others | all |" in md.read_text()

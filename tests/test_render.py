@@ -37,14 +37,14 @@ def test_frames_and_a_written_gif(tmp_path):
     assert all(f.shape == (600, 600, 3) and f.dtype == np.uint8 for f in imgs)
     assert all(0.0 <= s["attention"].min() and abs(s["attention"].sum() - 1) < 1e-5
                for s in ep["steps"])
-    # the panel traces the radius it is told to: here the state embedding's, 2|s|
-    state = record_episode(robot, "simple", seed=1, radius="state")
-    assert [s["time_s"] for s in state["steps"]] == [s["time_s"] for s in ep["steps"]]
-    assert state["radius_of"] == "state" and ep["radius_of"] == "head"
-    assert not np.allclose([s["radius"] for s in state["steps"]], [s["radius"] for s in ep["steps"]])
+    # the panel traces the radius it is told to (default: the state embedding's, 2|s|)
+    head = record_episode(robot, "simple", seed=1, radius="head")
+    assert [s["time_s"] for s in head["steps"]] == [s["time_s"] for s in ep["steps"]]
+    assert head["radius_of"] == "head" and ep["radius_of"] == "state"
+    assert not np.allclose([s["radius"] for s in head["steps"]], [s["radius"] for s in ep["steps"]])
     out = tmp_path / "ep.gif"
     assert main(["--checkpoint", str(_checkpoint(tmp_path)), "--scenario", "simple", "--seed", "1",
-                 "--out", str(out), "--radius", "state"]) == 0
+                 "--out", str(out), "--radius", "head"]) == 0
     assert Image.open(out).n_frames >= 2
 
 
