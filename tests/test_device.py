@@ -166,3 +166,28 @@ def test_every_command_says_in_one_line_that_there_is_no_gpu(command, tmp_path, 
                             f" {torch.__version__}, CUDA build: {torch.version.cuda or 'none'});"
                             " use --device cpu or auto")
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("mc", [ModelConfig(), ModelConfig(wall_nodes=6),
+                                ModelConfig(agent="sgd3qn", embedding_dim=None, curiosity="icm"),
+                                ModelConfig(agent="sgd3qn", embedding_dim=None, curiosity="re3")],
+                         ids=["hyp2nav", "hyp2nav-walls", "sgd3qn-icm", "sgd3qn-re3"])
+def test_no_tensor_of_a_plan_or_a_step_is_left_on_the_cpu(mc, monkeypatch):
+    """Without a GPU, the meta device stands in for one: its tensors carry shapes and no values,
+    and an operation that mixes them with CPU tensors fails. The planners and the whole training
+    step run there; the step stops only where it reads its losses as numbers (``.item()``)."""
+    from crowdnav_mz.agents import d3qn
+
+    monkeypatch.setattr(d3qn, "resolve_device", lambda spec: torch.device(spec))
+    adam = torch.optim.Adam
+    monkeypatch.setattr(torch.optim, "Adam",            # fused Adam has no meta kernels
+                        lambda params, **kw: adam(params, **{k: v for k, v in kw.items() if k != "fused"}))
+    learner = D3QNLearner(mc, device="meta")
+    d = robot_obs_dim(5, mc.wall_nodes)
+    obs = torch.randn(8, d, device="meta")
+    assert learner.plan(obs).device.type == "meta" and learner.plan_blocks(obs).shape == (8,)
+    batch = {"obs": torch.randn(16, d), "action": torch.randint(0, 81, (16,)),
+             "reward": torch.randn(16), "done": torch.zeros(16), "next_obs": torch.randn(16, d)}
+    with pytest.raises(RuntimeError, match=r"Tensor\.item\(\) cannot be called on meta tensors"):
+        learner.update(batch)
+    assert all(p.device.type == "meta" for p in learner.q.parameters())
