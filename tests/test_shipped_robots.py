@@ -9,6 +9,7 @@ from crowdnav_mz.evaluate import evaluate
 EXPECTED = {
     "hyp2nav-e2-simple": ("hyp2nav", 2, "hyper", "simple", 55_492),
     "hyp2nav-e2-complex": ("hyp2nav", 2, "hyper", "complex", 55_492),
+    "hyp2nav-e2-complex-seed1": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e128-simple": ("hyp2nav", 128, "hyper", "simple", 143_566),
     "hyp2nav-e128-complex": ("hyp2nav", 128, "hyper", "complex", 143_566),
     "sgd3qn-icm-complex": ("sgd3qn", None, "icm", "complex", 361_326),
@@ -52,6 +53,13 @@ def test_a_shipped_robot_is_small_and_describes_itself(name):
     assert m["episodes"] > 0 and m["wall_clock_s"] > 0 and m["commits"] and m["command"]
     assert m["validation"]["success_rate"] >= MIN_VALIDATION.get(name, 0.9)
     assert pretrained.load(name).learner.model_config.wall_nodes == WALL_NODES.get(name, 0)
+    # a robot trained again with another seed is NAME-seedK, and its manifest says K
+    base, _, k = name.rpartition("-seed")
+    if base and k.isdigit():
+        first = pretrained.manifest(base)
+        assert m["seed"] == int(k) != first["seed"] and m["run_episodes"] == first["run_episodes"]
+        # the same recipe (options the older run predates are absent from its manifest)
+        assert all(m["recipe"][o] == v for o, v in first["recipe"].items() if v is not None)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
