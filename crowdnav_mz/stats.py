@@ -59,8 +59,10 @@ def _weighted_pearson(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray
     sxy, sxx, syy = (w * dx * dy).sum(1), (w * dx * dx).sum(1), (w * dy * dy).sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = sxy / np.sqrt(sxx * syy)
-    spread = np.abs(dx).max(axis=1) * np.abs(dy).max(axis=1)
-    r[(sxx <= 0) | (syy <= 0) | ~(spread > 1e-12)] = math.nan
+    drawn = w > 0                    # constant over the drawn steps: no correlation (scipy: NaN)
+    flat_x = np.where(drawn, np.abs(dx), 0.0).max(axis=1) <= 1e-12 * np.maximum(1.0, np.abs(x).max())
+    flat_y = np.where(drawn, np.abs(dy), 0.0).max(axis=1) <= 1e-12 * np.maximum(1.0, np.abs(y).max())
+    r[(sxx <= 0) | (syy <= 0) | flat_x | flat_y] = math.nan
     return np.clip(r, -1.0, 1.0)
 
 

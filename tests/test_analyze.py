@@ -75,6 +75,14 @@ def test_the_bootstrap_resamples_whole_groups_and_pools_their_steps():
         idx = np.concatenate([members[k] for k in draws.integers(12, size=12)])
         rho.append(spearman(xt[idx], y[idx]))
     assert s["spearman_bootstrap_ci95"] == pytest.approx(np.percentile(rho, [2.5, 97.5]), abs=1e-12)
+    # a resample whose drawn steps are constant in x has no correlation
+    from crowdnav_mz.stats import _weighted_pearson
+    w = np.zeros((2, len(x)))
+    w[0, groups == 0] = 2.0                                      # one group, twice
+    w[1] = 1.0
+    xc = np.where(groups == 0, 0.1, x)                           # constant within group 0
+    r = _weighted_pearson(xc, y, w)
+    assert math.isnan(r[0]) and r[1] == pytest.approx(pearson(xc, y))
     one = correlations(x, y, np.zeros(len(x)), n_boot=10)        # one group: nothing to resample
     assert one["groups"] == 1 and all(math.isnan(v) for v in one["pearson_bootstrap_ci95"])
 
