@@ -169,6 +169,15 @@ def flatten_batches(batches: list[dict[str, Any]], o: Any) -> dict[str, np.ndarr
     return {k: np.ascontiguousarray(np.concatenate(v, axis=0)) for k, v in parts.items()}
 
 
+def learning_copy(net, device):
+    """The network the PPO epochs train on ``device``: ``net`` itself on the CPU, else a copy
+    there (the CPU ``net`` keeps acting in the rollouts and gets the learned weights back,
+    :func:`crowdnav_mz.crowd_training.crowd_update`)."""
+    import copy
+
+    return net if device.type == "cpu" else copy.deepcopy(net).to(device)
+
+
 def ppo_update(net, optimizer, batches: list[dict[str, Any]], o: Any, gen,
                train_actor: bool = True) -> dict[str, float]:
     """``o.epochs`` passes of clipped PPO over the active rows of ``batches`` in

@@ -19,7 +19,6 @@ crowd (success, collision, timeout, time), and the crowd with the current robot 
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import asdict, dataclass, replace
@@ -160,6 +159,7 @@ def train(o: Options) -> dict[str, Any]:
     from crowdnav_mz.agents.checkpoint import checkpoint_dict as robot_checkpoint
     from crowdnav_mz.agents.d3qn import D3QNRobot, ReplayBuffer
     from crowdnav_mz.agents.ppo import checkpoint_dict as crowd_checkpoint
+    from crowdnav_mz.agents.ppo import learning_copy
     from crowdnav_mz.crowd_training import crowd_net_from, crowd_update, pool_stats
     from crowdnav_mz.datafiles import COTRAIN_RESUME_FORMAT
     from crowdnav_mz.evaluation import progress_bar, robot_mix, run_episodes
@@ -194,7 +194,7 @@ def train(o: Options) -> dict[str, Any]:
         hidden = net.hidden
         fresh_critic = not has_critic
         # rollouts act with the CPU net; the PPO epochs run on the device, on a copy
-        train_net = net if device.type == "cpu" else copy.deepcopy(net).to(device)
+        train_net = learning_copy(net, device)
         optimizer = torch.optim.Adam(train_net.parameters(), lr=o.lr, eps=1e-5)
         buffer = ReplayBuffer(tc.buffer_size, robot_obs_dim(robot_scenario.n_humans, robot_scenario.robot.wall_nodes))
         rng = np.random.default_rng(np.random.SeedSequence([o.seed, 0xC07]))

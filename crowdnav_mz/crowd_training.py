@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import copy
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -194,7 +193,7 @@ def train(o: Options) -> dict[str, Any]:
     """Run (or resume) a crowd-training run; returns the final summary."""
     import torch
 
-    from crowdnav_mz.agents.ppo import checkpoint_dict
+    from crowdnav_mz.agents.ppo import checkpoint_dict, learning_copy
     from crowdnav_mz.datafiles import CROWD_RESUME_FORMAT
     from crowdnav_mz.human_env import evaluate_crowd, make_vec_env
     from crowdnav_mz.policies.learned import CrowdPolicyNet, Learned
@@ -214,7 +213,7 @@ def train(o: Options) -> dict[str, Any]:
         net = (CrowdPolicyNet(hidden=o.hidden) if o.init is None
                else crowd_net_from(o.init, o.hidden)[0])
         # rollouts act with the CPU net; the PPO epochs run on the device, on a copy
-        train_net = net if device.type == "cpu" else copy.deepcopy(net).to(device)
+        train_net = learning_copy(net, device)
         optimizer = torch.optim.Adam(train_net.parameters(), lr=o.lr, eps=1e-5)
         agent_steps = 0
         st = run.load()

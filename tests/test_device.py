@@ -126,15 +126,17 @@ def test_saved_states_are_on_the_cpu_and_keep_their_module_metadata():
     torch.testing.assert_close(again.q.state_dict()["head.hyp2.weight"], sd["head.hyp2.weight"])
 
 
-def test_training_on_the_cpu_by_name_is_the_default_run(tmp_path, scenario_file):
+def test_training_on_the_cpu_by_name_is_the_default_run(tmp_path, scenario_file, monkeypatch):
     from crowdnav_mz.agents.checkpoint import load_checkpoint
     from crowdnav_mz.train import Options, train
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)   # auto is the CPU, anywhere
 
     sc = scenario_file(FEW_HUMANS, "two_circle")
     base = dict(scenario=str(sc), episodes=2, validate_every=2, val_episodes=1, checkpoint_every=2,
                 batches_per_episode=2, batch_size=16, buffer_size=2000, target_update_episodes=2,
                 progress=False, threads=1, compile=False)
-    train(Options(out=str(tmp_path / "auto"), **base))            # auto: the CPU here
+    train(Options(out=str(tmp_path / "auto"), **base))
     train(Options(out=str(tmp_path / "cpu"), device="cpu", **base))
     a = load_checkpoint(tmp_path / "auto" / "last.pt").learner.q.state_dict()
     b = load_checkpoint(tmp_path / "cpu" / "last.pt").learner.q.state_dict()
