@@ -1,7 +1,7 @@
 """How well each crowd model walks: goal reaching and collisions among the humans and with a
 visible robot, same seeds.
 
-Rerun: ``python benchmarks/crowd_quality.py [--crowds orca,social_force,learned,linear]
+Rerun: ``python benchmarks/crowd_quality.py [--crowds orca,social_force,social_force_body,learned,linear]
 [--scenarios complex,generalization,corridor,doorway] [--robot orca] [--episodes 200]
 [--out results.json]``
 
@@ -16,8 +16,9 @@ time of the model's ``act`` per crowd step). Without ``--robot`` the robot is pa
 comma-separated, are a mix drawn per episode) drives the robot through the scene, visible to
 every crowd model, and adds ``robot_collision_rate`` (humans that overlapped the robot during a
 step) and ``robot_near_miss_rate`` (humans that came within 0.2 m of it); ``collision_rate``
-counts either kind of overlap. A crowd given as a ``.pt`` path is that learned-crowd checkpoint
-(a ``train_humans`` ``best.pt``). Prints a JSON list of records.
+counts either kind of overlap. A crowd is any name or ``package.module:Class`` that
+:func:`crowdnav_mz.policies.make` takes; one given as a ``.pt`` path is that learned-crowd
+checkpoint (a ``train_humans`` ``best.pt``). Prints a JSON list of records.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class _Timed:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--crowds", default="orca,social_force,learned,linear")
+    p.add_argument("--crowds", default="orca,social_force,social_force_body,learned,linear")
     p.add_argument("--scenarios", default="complex,generalization,corridor,doorway")
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--robot", default=None,

@@ -602,7 +602,7 @@ def reset_vec_env(vec, seed: int):
 
 def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, first_seed: int = 0,
                    split: str = "test", robots: Sequence[Any] | None = None,
-                   **overrides: Any) -> dict[str, Any]:
+                   keep_times: bool = False, **overrides: Any) -> dict[str, Any]:
     """Run a crowd model on ``episodes`` episodes of :class:`HumanCrowdEnv` (seeds
     ``first_seed …``; ``robots``: the robot mix, ``None`` for no robot) and measure it per human:
 
@@ -613,7 +613,9 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
     * ``robot_collision_rate`` — humans that overlapped the robot during a step;
     * ``wall_hit_rate`` — humans that ended at least one step overlapping an obstacle;
     * ``success_rate`` — reached the goal without any such overlap or wall contact;
-    * ``time_to_goal_s`` — mean time to the goal of those that reached it;
+    * ``time_to_goal_s`` — mean time to the goal of those that reached it, and
+      ``time_to_goal_quantiles_s`` its 10th, 25th, 50th, 75th and 90th percentiles (each time
+      itself in ``times_to_goal_s`` with ``keep_times``);
     * ``overlap_steps_per_human`` — mean number of steps overlapping someone (human or robot);
     * ``robot_near_miss_rate`` — humans that came within ``near_miss_m`` of the robot.
 
@@ -670,7 +672,15 @@ def evaluate_crowd(crowd: Any, scenario: Any = "complex", episodes: int = 100, f
            "robot_collision_rate": r_collided / humans, "robot_near_miss_rate": near / humans,
            "wall_hit_rate": walled / humans, "success_rate": succeeded / humans,
            "time_to_goal_s": float(np.mean(times)) if times else math.nan,
+           "time_to_goal_quantiles_s": (np.percentile(times, TIME_QUANTILES).tolist() if times
+                                        else [math.nan] * len(TIME_QUANTILES)),
            "overlap_steps_per_human": overlaps / humans, "first_seed": first_seed, "split": split}
     if robots is not None:
         out["robots"] = [getattr(r, "name", type(r).__name__) for r in robots]
+    if keep_times:
+        out["times_to_goal_s"] = times
     return out
+
+
+TIME_QUANTILES = (10, 25, 50, 75, 90)
+"""The percentiles of the time to goal that :func:`evaluate_crowd` reports."""

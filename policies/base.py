@@ -45,7 +45,7 @@ from crowdnav_mz.spaces import (GOAL, GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_
 __all__ = ["GOAL", "GX", "GY", "N_DX", "N_DY", "N_IS_ROBOT", "N_MASK", "N_RADIUS", "N_VX", "N_VY",
            "NEIGHBOR_DIM", "POS", "PX", "PY", "RADIUS", "SELF_DIM", "V_PREF", "VEL", "VX", "VY",
            "CrowdSpec", "HumanPolicy", "HumanPolicyProtocol", "human_obs_dim",
-           "human_obs_n_slots", "real_param", "split_human_obs"]
+           "check_obs_shape", "human_obs_n_slots", "real_param", "split_human_obs", "wall_segments"]
 
 
 def real_param(model: str, name: str, value: Any, *, positive: bool = False,
@@ -64,6 +64,33 @@ def real_param(model: str, name: str, value: Any, *, positive: bool = False,
     if x < 0.0:
         raise ValueError(f"{model} {name} must be >= 0, got {x!r}")
     return x
+
+
+def wall_segments(model: str, walls: Any) -> np.ndarray:
+    """``walls`` (``None`` or segments ``(k, 4)``: ``x1, y1, x2, y2``) as a contiguous float64
+    array, checked: the right shape, finite, no segment of zero length (the world refuses those
+    too); otherwise ``ValueError`` naming ``model`` and the segment."""
+    if walls is None:
+        return np.zeros((0, 4))
+    w = np.asarray(walls, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != 4:
+        raise ValueError(f"{model} walls must be segments of shape (k, 4) (x1, y1, x2, y2),"
+                         f" got shape {w.shape}")
+    if not np.isfinite(w).all():
+        raise ValueError(f"{model} walls must be finite")
+    zero = np.flatnonzero((w[:, 0] == w[:, 2]) & (w[:, 1] == w[:, 3]))
+    if len(zero):
+        raise ValueError(f"{model} walls[{zero[0]}] has zero length ({w[zero[0]].tolist()})")
+    return np.ascontiguousarray(w)
+
+
+def check_obs_shape(model: str, shape: tuple[int, ...], expected: int | None) -> None:
+    """``ValueError`` unless ``shape`` is that of stacked human observations ``(m, expected)``
+    (``(m, 8 + 7K)`` for some ``K`` when ``expected`` is ``None``: the model is not bound yet)."""
+    if len(shape) != 2 or (shape[1] != expected if expected is not None
+                           else (shape[1] < SELF_DIM or (shape[1] - SELF_DIM) % NEIGHBOR_DIM)):
+        want = f"(m, {expected})" if expected is not None else f"(m, {SELF_DIM} + {NEIGHBOR_DIM}*K)"
+        raise ValueError(f"{model}.act expects human observations of shape {want}, got {shape}")
 
 
 class HumanPolicy:

@@ -97,7 +97,7 @@ import numpy as np
 from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_RADIUS, N_VX, N_VY, NEIGHBOR_DIM, PX,
                                 PY, RADIUS, SELF_DIM, V_PREF, VX, VY, CrowdSpec)
 
-from .base import HumanPolicy, real_param
+from .base import HumanPolicy, check_obs_shape, real_param
 from .orca_obstacles import (LINE_DX, LINE_DY, LINE_PX, LINE_PY, RVO_EPSILON, Obstacles,
                              build_obstacles, obstacle_lines_for)
 
@@ -618,12 +618,7 @@ class ORCA(HumanPolicy):
         if type(obs) is not np.ndarray:
             obs = np.asarray(obs, dtype=np.float32)
         shape = obs.shape
-        expected = self._obs_dim
-        if len(shape) != 2 or (shape[1] != expected if expected is not None
-                               else (shape[1] < SELF_DIM or (shape[1] - SELF_DIM) % NEIGHBOR_DIM)):
-            want = (f"(m, {expected})" if expected is not None
-                    else f"(m, {SELF_DIM} + {NEIGHBOR_DIM}*K)")
-            raise ValueError(f"ORCA.act expects human observations of shape {want}, got {shape}")
+        check_obs_shape("ORCA", shape, self._obs_dim)
         ob = self._obstacles
         if shape[0] >= PARALLEL_ROWS and numba.get_num_threads() > 1:
             o = ob if ob is not None else _NO_OBSTACLES

@@ -59,7 +59,7 @@ import numpy as np
 from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_VX, N_VY, NEIGHBOR_DIM, PX, PY,
                                 SELF_DIM, V_PREF, VX, VY, CrowdSpec)
 
-from .base import HumanPolicy, real_param
+from .base import HumanPolicy, check_obs_shape, real_param, wall_segments
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -194,18 +194,7 @@ class SocialForce(HumanPolicy):
 
     @staticmethod
     def _walls(walls: Any) -> np.ndarray:
-        if walls is None:
-            return np.zeros((0, 4))
-        w = np.asarray(walls, dtype=np.float64)
-        if w.ndim != 2 or w.shape[1] != 4:
-            raise ValueError(f"SocialForce walls must be segments of shape (k, 4) (x1, y1, x2, y2),"
-                             f" got shape {w.shape}")
-        if not np.isfinite(w).all():
-            raise ValueError("SocialForce walls must be finite")
-        zero = np.flatnonzero((w[:, 0] == w[:, 2]) & (w[:, 1] == w[:, 3]))
-        if len(zero):                  # the world refuses zero-length walls: so does the crowd
-            raise ValueError(f"SocialForce walls[{zero[0]}] has zero length ({w[zero[0]].tolist()})")
-        return np.ascontiguousarray(w)
+        return wall_segments("SocialForce", walls)
 
     def bind(self, spec: CrowdSpec) -> None:
         """Take the time step, the observation length and the scenario's walls (added to the
@@ -224,12 +213,7 @@ class SocialForce(HumanPolicy):
                              " environment's CrowdSpec first, or build it with"
                              " SocialForce(time_step_s=...)")
         obs = np.ascontiguousarray(obs, dtype=np.float64)   # the env's float32, computed in float64
-        shape = obs.shape
-        expected = self._obs_dim
-        if len(shape) != 2 or (shape[1] != expected if expected is not None
-                               else (shape[1] < SELF_DIM or (shape[1] - SELF_DIM) % NEIGHBOR_DIM)):
-            want = f"(m, {expected})" if expected is not None else f"(m, {SELF_DIM} + {NEIGHBOR_DIM}*K)"
-            raise ValueError(f"SocialForce.act expects human observations of shape {want}, got {shape}")
+        check_obs_shape("SocialForce", obs.shape, self._obs_dim)
         return social_force_from_obs(obs, dt, self.tau_s, self.v0, self.sigma_m, self.step_width_s,
                                      self._cos_phi, self.outside_fov_weight, self.u0,
                                      self.wall_range_m, self.max_speed_factor, self._all_walls)

@@ -45,7 +45,7 @@ def test_a_visible_robot_in_a_humans_path_changes_what_each_crowd_model_does(cro
     assert seen[1] < unseen[1] - 0.02, (seen, unseen)
 
 
-@pytest.mark.parametrize("crowd", ["orca", "social_force"])
+@pytest.mark.parametrize("crowd", ["orca", "social_force", "social_force_body"])
 def test_a_visible_robot_far_from_everyone_changes_nothing_for_the_local_models(crowd):
     # ORCA and social force react to neighbours near them only. (The learned crowd pools every
     # filled slot, so a visible robot 16 m away still turns its humans by about 0.2 m/s.)

@@ -13,7 +13,8 @@ from crowdnav_mz.wrappers import RobotEnv
 
 CASES = [("complex", "orca", AutoresetMode.NEXT_STEP), ("complex", "orca", AutoresetMode.SAME_STEP),
          ("doorway", None, AutoresetMode.NEXT_STEP), ("complex", "social_force", AutoresetMode.SAME_STEP),
-         ("complex", "learned", AutoresetMode.NEXT_STEP), ("generalization", "linear", AutoresetMode.NEXT_STEP)]
+         ("complex", "learned", AutoresetMode.NEXT_STEP), ("generalization", "linear", AutoresetMode.NEXT_STEP),
+         ("cluttered", "social_force_body", AutoresetMode.NEXT_STEP)]
 
 
 @pytest.mark.parametrize("scenario,humans,mode", CASES)
