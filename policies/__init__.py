@@ -1,8 +1,8 @@
 """Crowd models: the human-policy protocol, a registry, and the built-in models.
 
 ``make(name_or_spec, **params)`` builds a model from a registered name (``"orca"``,
-``"linear"``, ``"social_force"``, ``"social_force_body"``, ``"learned"``,
-``"learned_reactive"``), a
+``"linear"``, ``"social_force"``, ``"social_force_body"``, ``"learned"``, ``"learned_reactive"``,
+and, with the optional JuPedSim extra installed, ``"jupedsim_cfsm"``, ``"jupedsim_sfm"`` and ``"jupedsim_avm"``), a
 ``"package.module:Class"`` string, a class, or returns an already-built object. A ``"package.module:Class"`` string must name a class with ``reset(seed)``
 and ``act(obs)``; anything else is a ``ValueError`` saying what is missing, before it is built.
 ``register(name, target)`` adds a name. Models are imported lazily, so the registry costs nothing
@@ -27,6 +27,9 @@ _REGISTRY: dict[str, str | type] = {
     "linear": "crowdnav_mz.policies.linear:Linear",
     "social_force": "crowdnav_mz.policies.social_force:SocialForce",
     "social_force_body": "crowdnav_mz.policies.body_force:BodySocialForce",
+    "jupedsim_cfsm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimSpeedModel",
+    "jupedsim_sfm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimSocialForce",
+    "jupedsim_avm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimAnticipationModel",
     "learned": "crowdnav_mz.policies.learned:Learned",
     "learned_reactive": "crowdnav_mz.policies.learned:LearnedReactive",
 }
