@@ -44,7 +44,7 @@ from crowdnav_mz.spaces import (GOAL, GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_
 
 __all__ = ["GOAL", "GX", "GY", "N_DX", "N_DY", "N_IS_ROBOT", "N_MASK", "N_RADIUS", "N_VX", "N_VY",
            "NEIGHBOR_DIM", "POS", "PX", "PY", "RADIUS", "SELF_DIM", "V_PREF", "VEL", "VX", "VY",
-           "CrowdSpec", "HumanPolicy", "HumanPolicyProtocol", "human_obs_dim",
+           "CrowdSpec", "HumanPolicy", "HumanPolicyProtocol", "WalledPolicy", "human_obs_dim",
            "check_obs_shape", "human_obs_n_slots", "real_param", "split_human_obs", "wall_segments"]
 
 
@@ -120,3 +120,25 @@ class HumanPolicy:
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params().items())
         return f"{type(self).__name__}({args})"
+
+
+class WalledPolicy(HumanPolicy):
+    """A crowd model that integrates one time step and feels wall segments: its own ``walls``
+    (checked by :func:`wall_segments`, named by ``label``) plus, from ``bind(spec)``, the
+    scenario's. Subclasses set ``self.walls``, ``self._all_walls``, ``self.time_step_s`` and
+    ``self._obs_dim`` in their constructor."""
+
+    label: str = "WalledPolicy"
+
+    def _walls(self, walls: Any) -> np.ndarray:
+        return wall_segments(self.label, walls)
+
+    def bind(self, spec: CrowdSpec) -> None:
+        """Take the time step, the observation length and the scenario's walls (added to the
+        ``walls`` given at construction) from the environment."""
+        self.time_step_s = real_param(self.label, "time_step_s (spec)", spec.time_step_s,
+                                      positive=True)
+        super().bind(spec)
+        self._obs_dim = int(spec.obs_dim)
+        scene = self._walls(list(getattr(spec, "walls", ())) or None)
+        self._all_walls = np.ascontiguousarray(np.vstack([self.walls, scene]))

@@ -64,9 +64,9 @@ import numba as nb
 import numpy as np
 
 from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_IS_ROBOT, N_MASK, N_RADIUS, N_VX, N_VY,
-                                NEIGHBOR_DIM, PX, PY, RADIUS, SELF_DIM, V_PREF, VX, VY, CrowdSpec)
+                                NEIGHBOR_DIM, PX, PY, RADIUS, SELF_DIM, V_PREF, VX, VY)
 
-from .base import HumanPolicy, check_obs_shape, real_param, wall_segments
+from .base import WalledPolicy, check_obs_shape, real_param
 
 MATCH_POSITION_M = 1e-3
 """How close a neighbour slot's position must be to a row's to be that row (float32 rounding of
@@ -230,7 +230,7 @@ def _real(name: str, value: Any, *, positive: bool = False) -> float:
     return real_param("BodySocialForce", name, value, positive=positive)
 
 
-class BodySocialForce(HumanPolicy):
+class BodySocialForce(WalledPolicy):
     """Helbing–Farkas–Vicsek social force with body compression and sliding friction.
 
     See the module docstring for the model, the integration and the parameters. ``act(obs)``
@@ -238,6 +238,7 @@ class BodySocialForce(HumanPolicy):
     (m/s, world frame), each at most the human's ``v_pref``.
     """
 
+    label = "BodySocialForce"
     name = "social_force_body"
 
     def __init__(self, *, mass_kg: float = 80.0, tau_s: float = 0.5, a_n: float = 2000.0,
@@ -258,10 +259,6 @@ class BodySocialForce(HumanPolicy):
         self._all_walls = self.walls
         self._obs_dim: int | None = None
 
-    @staticmethod
-    def _walls(walls: Any) -> np.ndarray:
-        return wall_segments("BodySocialForce", walls)
-
     @property
     def n_sub_steps(self) -> int:
         """Sub-steps per env step: ``ceil(time_step_s / sub_step_s)``."""
@@ -270,15 +267,6 @@ class BodySocialForce(HumanPolicy):
                              " environment's CrowdSpec first, or build it with"
                              " BodySocialForce(time_step_s=...)")
         return max(1, math.ceil(self.time_step_s / self.sub_step_s - 1e-9))
-
-    def bind(self, spec: CrowdSpec) -> None:
-        """Take the time step, the observation length and the scenario's walls (added to the
-        ``walls`` given at construction) from the environment."""
-        self.time_step_s = _real("time_step_s (spec)", spec.time_step_s, positive=True)
-        super().bind(spec)
-        self._obs_dim = int(spec.obs_dim)
-        scene = self._walls(list(getattr(spec, "walls", ())) or None)
-        self._all_walls = np.ascontiguousarray(np.vstack([self.walls, scene]))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Mean velocities ``(m, 2)`` float64 over the step for observations ``(m, D)``."""

@@ -57,9 +57,9 @@ import numba as nb
 import numpy as np
 
 from crowdnav_mz.spaces import (GX, GY, N_DX, N_DY, N_MASK, N_VX, N_VY, NEIGHBOR_DIM, PX, PY,
-                                SELF_DIM, V_PREF, VX, VY, CrowdSpec)
+                                SELF_DIM, V_PREF, VX, VY)
 
-from .base import HumanPolicy, check_obs_shape, real_param, wall_segments
+from .base import WalledPolicy, check_obs_shape, real_param
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -160,13 +160,14 @@ def _real(name: str, value: Any, *, positive: bool = False) -> float:
     return real_param("SocialForce", name, value, positive=positive)
 
 
-class SocialForce(HumanPolicy):
+class SocialForce(WalledPolicy):
     """Helbing–Molnár social force driving every human from its observation.
 
     See the module docstring for the model and the parameters. ``act(obs)`` takes stacked human
     observations ``(m, 8 + 7K)`` and returns ``(m, 2)`` float64 velocities (m/s, world frame).
     """
 
+    label = "SocialForce"
     name = "social_force"
 
     def __init__(self, *, tau_s: float = 0.5, v0: float = 2.1, sigma_m: float = 0.3,
@@ -191,19 +192,6 @@ class SocialForce(HumanPolicy):
         self._all_walls = self.walls
         self._cos_phi = math.cos(math.radians(self.fov_deg / 2.0))
         self._obs_dim: int | None = None
-
-    @staticmethod
-    def _walls(walls: Any) -> np.ndarray:
-        return wall_segments("SocialForce", walls)
-
-    def bind(self, spec: CrowdSpec) -> None:
-        """Take the time step, the observation length and the scenario's walls (added to the
-        ``walls`` given at construction) from the environment."""
-        self.time_step_s = _real("time_step_s (spec)", spec.time_step_s, positive=True)
-        super().bind(spec)
-        self._obs_dim = int(spec.obs_dim)
-        scene = self._walls(list(getattr(spec, "walls", ())) or None)
-        self._all_walls = np.ascontiguousarray(np.vstack([self.walls, scene]))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """New velocities ``(m, 2)`` float64 for stacked human observations ``(m, D)``."""
