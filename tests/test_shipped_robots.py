@@ -9,6 +9,7 @@ from crowdnav_mz.evaluate import evaluate
 EXPECTED = {
     "hyp2nav-e2-simple": ("hyp2nav", 2, "hyper", "simple", 55_492),
     "hyp2nav-e2-simple-seed1": ("hyp2nav", 2, "hyper", "simple", 55_492),
+    "hyp2nav-e2-simple-seed2": ("hyp2nav", 2, "hyper", "simple", 55_492),
     "hyp2nav-e2-complex": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-seed1": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-seed2": ("hyp2nav", 2, "hyper", "complex", 55_492),
