@@ -88,8 +88,9 @@ def main(argv: list[str] | None = None) -> int:
                         " --paper-tables: which of the paper's scenarios, comma-separated, default all)")
     p.add_argument("--humans", default=None,
                    help="crowd model: orca, social_force, social_force_body, learned,"
-                        " learned_reactive, linear, jupedsim_cfsm, jupedsim_sfm, jupedsim_avm"
-                        " (with JuPedSim installed), or package.module:Class"
+                        " learned_reactive, linear, jupedsim_cfsm, jupedsim_cfsm_weidmann,"
+                        " jupedsim_sfm, jupedsim_avm (with JuPedSim installed), or"
+                        " package.module:Class"
                         " (default: the scenario's); several, comma-separated, give one table row each")
     p.add_argument("--humans-checkpoint", default=None,
                    help="for --humans learned: a crowd checkpoint of train_humans (best.pt/last.pt)"

@@ -2,7 +2,8 @@
 
 ``make(name_or_spec, **params)`` builds a model from a registered name (``"orca"``,
 ``"linear"``, ``"social_force"``, ``"social_force_body"``, ``"learned"``, ``"learned_reactive"``,
-and, with the optional JuPedSim extra installed, ``"jupedsim_cfsm"``, ``"jupedsim_sfm"`` and ``"jupedsim_avm"``), a
+and, with the optional JuPedSim extra installed, ``"jupedsim_cfsm"``,
+``"jupedsim_cfsm_weidmann"``, ``"jupedsim_sfm"`` and ``"jupedsim_avm"``), a
 ``"package.module:Class"`` string, a class, or returns an already-built object. A ``"package.module:Class"`` string must name a class with ``reset(seed)``
 and ``act(obs)``; anything else is a ``ValueError`` saying what is missing, before it is built.
 ``register(name, target)`` adds a name. Models are imported lazily, so the registry costs nothing
@@ -28,6 +29,7 @@ _REGISTRY: dict[str, str | type] = {
     "social_force": "crowdnav_mz.policies.social_force:SocialForce",
     "social_force_body": "crowdnav_mz.policies.body_force:BodySocialForce",
     "jupedsim_cfsm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimSpeedModel",
+    "jupedsim_cfsm_weidmann": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimSpeedModelWeidmann",
     "jupedsim_sfm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimSocialForce",
     "jupedsim_avm": "crowdnav_mz.policies.jupedsim_crowd:JuPedSimAnticipationModel",
     "learned": "crowdnav_mz.policies.learned:Learned",

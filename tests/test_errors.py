@@ -153,7 +153,7 @@ def test_crowd_that_cannot_be_placed_fails_at_reset_naming_the_group(scenario_fi
 
 
 def test_policy_registry_errors():
-    with pytest.raises(ValueError, match="unknown crowd policy 'orcaa'; registered: jupedsim_avm, jupedsim_cfsm, jupedsim_sfm, learned, learned_reactive, linear, orca, social_force, social_force_body;"):
+    with pytest.raises(ValueError, match="unknown crowd policy 'orcaa'; registered: jupedsim_avm, jupedsim_cfsm, jupedsim_cfsm_weidmann, jupedsim_sfm, learned, learned_reactive, linear, orca, social_force, social_force_body;"):
         policies.make("orcaa")
     with pytest.raises(ValueError, match="cannot import module 'no_such_pkg.mod'"):
         policies.make("no_such_pkg.mod:Cls")

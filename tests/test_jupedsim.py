@@ -16,11 +16,12 @@ import pytest
 jps = pytest.importorskip("jupedsim")
 
 import crowdnav_mz  # noqa: E402
-from crowdnav_mz import policies  # noqa: E402
+from crowdnav_mz import fundamental, policies  # noqa: E402
 from crowdnav_mz.batched import BatchedCrowdEnv  # noqa: E402
 from crowdnav_mz.human_env import HumanCrowdEnv, evaluate_crowd  # noqa: E402
 from crowdnav_mz.policies.jupedsim_crowd import (JuPedSimAnticipationModel,  # noqa: E402
-                                                 JuPedSimSocialForce, JuPedSimSpeedModel)
+                                                 JuPedSimSocialForce, JuPedSimSpeedModel,
+                                                 JuPedSimSpeedModelWeidmann)
 from crowdnav_mz.spaces import CrowdSpec, human_obs_dim  # noqa: E402
 
 MODELS = [JuPedSimSpeedModel, JuPedSimSocialForce, JuPedSimAnticipationModel]
@@ -656,3 +657,29 @@ def test_a_dense_crowd_pushed_beyond_its_speed_limit_stays_in_the_corridor(cls, 
     # 0.48 m speed model, 0.41 m social force; squeezed from 0.31 m: 0.33 m and 0.37 m)
     assert closest > min(0.35, start - 0.01), (start, closest)
     assert p[:, 0].mean() - pos[:, 0].mean() > 1.0             # the block walked on
+
+
+def test_the_weidmann_calibration_is_the_speed_model_with_three_defaults_changed():
+    model = policies.make("jupedsim_cfsm_weidmann")
+    assert isinstance(model, JuPedSimSpeedModel) and model.name == "jupedsim_cfsm_weidmann"
+    p, d = model.params(), JuPedSimSpeedModel().params()
+    assert (p["time_gap"], p["range_neighbor_repulsion"], p["strength_neighbor_repulsion"]) \
+        == (0.6, 0.3, 12.0)
+    changed = {"time_gap", "range_neighbor_repulsion", "strength_neighbor_repulsion"}
+    assert {k: v for k, v in p.items() if k not in changed} \
+        == {k: v for k, v in d.items() if k not in changed}
+    assert policies.make("jupedsim_cfsm_weidmann", time_gap=0.9).params()["time_gap"] == 0.9
+    with pytest.raises(ValueError, match=r"time_gap must lie in \[0.1, 10\]"):
+        JuPedSimSpeedModelWeidmann(time_gap=20.0)
+
+
+@pytest.mark.parametrize("density", [0.75, 2.0])
+def test_the_calibrated_speed_model_walks_at_weidmanns_speed_where_the_default_is_slow(density):
+    # a draw the calibration never saw; pooled over the frames of one run
+    layout = fundamental.corridor_flow(density, "one-way", seed=3)
+    error = {}
+    for name in ("jupedsim_cfsm", "jupedsim_cfsm_weidmann"):
+        pts = fundamental.samples(fundamental.run(policies.make(name), layout), layout)
+        error[name] = pts[:, 1].mean() - float(fundamental.weidmann_speed(pts[:, 0].mean()))
+    assert abs(error["jupedsim_cfsm_weidmann"]) < 0.12            # measured: -0.01 / -0.02
+    assert error["jupedsim_cfsm"] < -0.18                          # measured: -0.23 / -0.27

@@ -13,8 +13,8 @@ from crowdnav_mz import policies
 LEAN = 'pip install "shapely~=2.0" "deprecated~=1.2.18" && pip install --no-deps jupedsim==1.4.2'
 
 
-@pytest.mark.parametrize("name", ["JuPedSimSpeedModel", "JuPedSimSocialForce",
-                                  "JuPedSimAnticipationModel"])
+@pytest.mark.parametrize("name", ["JuPedSimSpeedModel", "JuPedSimSpeedModelWeidmann",
+                                  "JuPedSimSocialForce", "JuPedSimAnticipationModel"])
 def test_building_a_jupedsim_crowd_without_jupedsim_names_the_lean_install(monkeypatch, name):
     monkeypatch.setitem(sys.modules, "jupedsim", None)           # `import jupedsim` fails
     from crowdnav_mz.policies import jupedsim_crowd               # the module itself imports
