@@ -22,8 +22,8 @@ The models (JuPedSim's own code computes every step; nothing of them is re-imple
   ``range_geometry_repulsion=0.02`` (m) (the model's), ``time_gap=1.0`` (s, ``T``, per agent;
   JuPedSim accepts 0.1 to 10).
 * ``JuPedSimSpeedModelWeidmann`` (``name = "jupedsim_cfsm_weidmann"``): the same model with
-  ``time_gap=0.6``, ``range_neighbor_repulsion=0.3`` and ``strength_neighbor_repulsion=12``,
-  calibrated against Weidmann's fundamental diagram in one-way flow (its docstring says how).
+  ``time_gap=0.7`` and ``range_neighbor_repulsion=0.15``, calibrated against Weidmann's
+  fundamental diagram in one-way flow (its docstring says how).
 * ``JuPedSimSocialForce`` (``name = "jupedsim_sfm"``): ``jupedsim.SocialForceModel``, Helbing,
   Farkas & Vicsek (2000), "Simulating dynamical features of escape panic": relaxation to the
   desired velocity over ``reaction_time``, exponential repulsion ``A exp((r_ij − d) / B)`` from
@@ -1050,29 +1050,29 @@ class JuPedSimSpeedModel(_JuPedSimCrowd):
 class JuPedSimSpeedModelWeidmann(JuPedSimSpeedModel):
     """JuPedSim's collision-free speed model calibrated to Weidmann's fundamental diagram.
 
-    ``JuPedSimSpeedModelWeidmann(**kwargs)`` is :class:`JuPedSimSpeedModel` with three
-    defaults changed (any keyword still overrides them): ``time_gap=0.6`` (s; JuPedSim's 1.0),
-    ``range_neighbor_repulsion=0.3`` (m; 0.1) and ``strength_neighbor_repulsion=12.0`` (8.0).
-    A shorter time gap lets a pedestrian walk closer behind the one ahead, and the wider and
-    stronger sideways repulsion steers it round a slower one instead of queueing behind it.
+    ``JuPedSimSpeedModelWeidmann(**kwargs)`` is :class:`JuPedSimSpeedModel` with two defaults
+    changed (any keyword still overrides them): ``time_gap=0.7`` (s; JuPedSim's 1.0) and
+    ``range_neighbor_repulsion=0.15`` (m; 0.1). A shorter time gap lets a pedestrian walk closer
+    behind the one ahead, and the wider sideways repulsion steers it round a slower one instead
+    of queueing behind it.
 
     How they were chosen (``benchmarks/calibrate_fd.py``; the README's "Crowds against real
-    pedestrians" has the command and the figures): a grid of 36 combinations (time gap 0.5 /
-    0.6 / 0.7 s, range 0.3 / 0.45 / 0.6 m, strength 4 / 8 / 12 / 16) walked the one-way
-    corridor of :mod:`crowdnav_mz.fundamental` on one draw per density, scored by the largest
-    error against Weidmann's curve over the 0.5 /m² bins from 0.5 to 3 /m²; the four best were
-    measured again on two draws the calibration never saw, one-way and two-way, and of those
-    within 0.15 m/s one-way this one jams counterflow least. Calibrated for one-way flow only:
-    in two-way flow it is slower than JuPedSim's defaults at low densities.
+    pedestrians" has the command and the figures): grids of time gap (0.5 / 0.6 / 0.7 s),
+    repulsion range (0.15 to 0.6 m) and strength (4 to 16) walked the one-way corridor of
+    :mod:`crowdnav_mz.fundamental` on one draw per density, scored by the largest error against
+    Weidmann's curve over the 0.5 /m² bins from 0.5 to 3 /m²; the best were measured again on
+    two draws the calibration never saw, and on 200 test episodes of ``complex``. Of those
+    within 0.15 m/s one-way on the new draws whose humans reach their goals in ``complex`` at
+    least 98 % of the time (wider or stronger repulsion jams the circle crossing: 82–92 %), this
+    one is the closest to Weidmann in two-way flow. Calibrated for one-way flow; two-way it is
+    still slower than Weidmann's curve, though less so than JuPedSim's defaults.
     """
 
     name = "jupedsim_cfsm_weidmann"
 
-    def __init__(self, *, strength_neighbor_repulsion: float = 12.0,
-                 range_neighbor_repulsion: float = 0.3, time_gap: float = 0.6,
+    def __init__(self, *, range_neighbor_repulsion: float = 0.15, time_gap: float = 0.7,
                  **kwargs: Any) -> None:
-        super().__init__(strength_neighbor_repulsion=strength_neighbor_repulsion,
-                         range_neighbor_repulsion=range_neighbor_repulsion, time_gap=time_gap,
+        super().__init__(range_neighbor_repulsion=range_neighbor_repulsion, time_gap=time_gap,
                          **kwargs)
 
 

@@ -659,13 +659,12 @@ def test_a_dense_crowd_pushed_beyond_its_speed_limit_stays_in_the_corridor(cls, 
     assert p[:, 0].mean() - pos[:, 0].mean() > 1.0             # the block walked on
 
 
-def test_the_weidmann_calibration_is_the_speed_model_with_three_defaults_changed():
+def test_the_weidmann_calibration_is_the_speed_model_with_two_defaults_changed():
     model = policies.make("jupedsim_cfsm_weidmann")
     assert isinstance(model, JuPedSimSpeedModel) and model.name == "jupedsim_cfsm_weidmann"
     p, d = model.params(), JuPedSimSpeedModel().params()
-    assert (p["time_gap"], p["range_neighbor_repulsion"], p["strength_neighbor_repulsion"]) \
-        == (0.6, 0.3, 12.0)
-    changed = {"time_gap", "range_neighbor_repulsion", "strength_neighbor_repulsion"}
+    assert (p["time_gap"], p["range_neighbor_repulsion"]) == (0.7, 0.15)
+    changed = {"time_gap", "range_neighbor_repulsion"}
     assert {k: v for k, v in p.items() if k not in changed} \
         == {k: v for k, v in d.items() if k not in changed}
     assert policies.make("jupedsim_cfsm_weidmann", time_gap=0.9).params()["time_gap"] == 0.9
@@ -681,5 +680,5 @@ def test_the_calibrated_speed_model_walks_at_weidmanns_speed_where_the_default_i
     for name in ("jupedsim_cfsm", "jupedsim_cfsm_weidmann"):
         pts = fundamental.samples(fundamental.run(policies.make(name), layout), layout)
         error[name] = pts[:, 1].mean() - float(fundamental.weidmann_speed(pts[:, 0].mean()))
-    assert abs(error["jupedsim_cfsm_weidmann"]) < 0.12            # measured: -0.01 / -0.02
+    assert abs(error["jupedsim_cfsm_weidmann"]) < 0.15            # measured: -0.07 / -0.11
     assert error["jupedsim_cfsm"] < -0.18                          # measured: -0.23 / -0.27
