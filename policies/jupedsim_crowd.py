@@ -1063,7 +1063,7 @@ class JuPedSimSpeedModelWeidmann(JuPedSimSpeedModel):
     Weidmann's curve over the 0.5 /m² bins from 0.5 to 3 /m²; the best were measured again on
     two draws the calibration never saw, and on 200 test episodes of ``complex``. Of those
     within 0.15 m/s one-way on the new draws whose humans reach their goals in ``complex`` at
-    least 98 % of the time (wider or stronger repulsion jams the circle crossing: 82–92 %), this
+    least 98 % of the time (wider or stronger repulsion jams the circle crossing: 82–96 %), this
     one is the closest to Weidmann in two-way flow. Calibrated for one-way flow; two-way it is
     still slower than Weidmann's curve, though less so than JuPedSim's defaults.
     """
