@@ -14,6 +14,8 @@ EXPECTED = {
     "hyp2nav-e2-complex-seed1": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-seed2": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e128-simple": ("hyp2nav", 128, "hyper", "simple", 143_566),
+    "hyp2nav-e128-simple-seed1": ("hyp2nav", 128, "hyper", "simple", 143_566),
+    "hyp2nav-e128-simple-seed2": ("hyp2nav", 128, "hyper", "simple", 143_566),
     "hyp2nav-e128-complex": ("hyp2nav", 128, "hyper", "complex", 143_566),
     "hyp2nav-e128-complex-seed1": ("hyp2nav", 128, "hyper", "complex", 143_566),
     "sgd3qn-icm-complex": ("sgd3qn", None, "icm", "complex", 361_326),
