@@ -113,14 +113,18 @@ def load_checkpoint(path: str | os.PathLike, map_location: str = "cpu",
 
 def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | None = None, *,
                compile: bool = False, threads: int | None = None,
-               map_location: str = "cpu", device: Any = "cpu") -> D3QNRobot:
+               map_location: str = "cpu", device: Any = "cpu",
+               plan_discomfort: float | None = None,
+               plan_discomfort_dist_m: float | None = None) -> D3QNRobot:
     """A trained robot (:class:`~crowdnav_mz.agents.d3qn.D3QNRobot`) from a robot checkpoint
     (``best.pt`` / ``last.pt`` of a run; the robot is named by the checkpoint's label) or the
     shipped robot named ``pretrained`` (:mod:`crowdnav_mz.agents.shipped`; named so): exactly one
     of the two. ``threads`` sets torch's CPU threads first; ``compile`` runs the planner through
     ``torch.compile`` (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.compile`); ``device`` is where
     the robot's networks act (:func:`crowdnav_mz.agents.device.resolve_device`: ``auto``, ``cpu``,
-    ``cuda``, ``cuda:N``).
+    ``cuda``, ``cuda:N``). ``plan_discomfort`` / ``plan_discomfort_dist_m``: the planner's
+    discomfort weight and distance, where they should differ from the trained ones
+    (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_discomfort`).
 
     ``ValueError`` for neither or both, for an unknown shipped name and for a file that is not a
     robot checkpoint (:func:`load_checkpoint`); ``FileNotFoundError`` for a missing file."""
@@ -136,6 +140,7 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
     path = checkpoint if pretrained is None else shipped.path(pretrained)
     ckpt = load_checkpoint(path, map_location, device)
     robot = D3QNRobot(ckpt.learner, name=ckpt.label if pretrained is None else pretrained)
+    robot.learner.set_planning_discomfort(plan_discomfort, plan_discomfort_dist_m)
     if compile:
         robot.learner.compile()
     return robot

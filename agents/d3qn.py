@@ -65,6 +65,7 @@ curiosity (ε from 0.5 to 0.1 over 4,000 episodes); with curiosity ε = 0 unless
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -309,6 +310,44 @@ class D3QNLearner:
              "curiosity": count_parameters(self.curiosity)}
         c["total"] = sum(c.values())
         return c
+
+    # --------------------------------------------------------------- planning reward
+    def set_planning_discomfort(self, weight: float | None = None,
+                                distance_m: float | None = None) -> RewardSpec:
+        """Plan with another discomfort term in the look-ahead's reward estimate ``r̂``: weight
+        ``weight`` (of ``Σ_i min(0, gap_i − distance_m)``) and distance ``distance_m`` instead of
+        the reward weights the robot was trained with (``None`` keeps that one). A safety margin
+        chosen at deployment: only the planner's ranking of its candidate actions changes; the
+        networks, the environment's reward (and so the reported return) and the weights a
+        checkpoint saves (:attr:`reward_weights`) stay as they are. Meant for a robot that plays;
+        a training run takes the discomfort weight from its scenario (``train --discomfort``).
+        Returns the weights the planner now uses; ``ValueError`` names a value that is not a
+        finite number ``>= 0``."""
+        changes = {}
+        for label, key, value in (("discomfort weight", "discomfort", weight),
+                                  ("discomfort distance", "discomfort_dist_m", distance_m)):
+            if value is None:
+                continue
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not (math.isfinite(value) and value >= 0)):
+                raise ValueError(f"the planner's {label} must be a finite number >= 0,"
+                                 f" got {value!r}")
+            changes[key] = float(value)
+        if changes and self.compiled:
+            raise ValueError("set the planner's discomfort before compiling the learner (the"
+                             " compiled planner keeps the weights it was traced with)")
+        self.lookahead.w = dataclasses.replace(self.lookahead.w, **changes)
+        return self.lookahead.w
+
+    @property
+    def planning_discomfort(self) -> dict[str, float] | None:
+        """The planner's discomfort weight and distance where :meth:`set_planning_discomfort`
+        made them differ from the trained reward weights, else ``None``."""
+        w, t = self.lookahead.w, self.reward_weights
+        if (w.discomfort, w.discomfort_dist_m) == (t.discomfort, t.discomfort_dist_m):
+            return None
+        return {"discomfort": w.discomfort, "discomfort_dist_m": w.discomfort_dist_m,
+                "trained_discomfort": t.discomfort, "trained_discomfort_dist_m": t.discomfort_dist_m}
 
     # ------------------------------------------------------------------- compilation
     def compile(self) -> None:

@@ -29,6 +29,13 @@ is played that way. Robots that act on one observation at a time (the ORCA robot
 and ``--crowd-cost`` play one episode at a time, and so does a robot loaded with ``--compile``
 (the one-pass planner through torch.compile, the way these commands ran before batching).
 
+``--plan-discomfort W`` and ``--plan-discomfort-dist M`` give a trained robot a planning margin:
+its look-ahead's reward estimate charges discomfort with weight W within M m of a human instead of
+the trained reward's (1 within 0.2 m in every shipped scenario), so it ranks close passes lower
+(:meth:`crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_discomfort`). The networks and the
+environment's reward — and so the reported return — are unchanged; the summary records the
+margin (``planning_discomfort``). With ``--paper-tables`` it applies to every trained robot.
+
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
@@ -52,6 +59,7 @@ its closest approach to the robot and the steps the robot spent in its personal 
 from __future__ import annotations
 
 import argparse
+import math
 
 from crowdnav_mz.agents.checkpoint import load_robot
 from crowdnav_mz.agents.device import DEVICE_HELP, playing_device
@@ -123,6 +131,14 @@ def main(argv: list[str] | None = None) -> int:
                         f" call per step for all (default {DEFAULT_BATCH}; 1: one by one; same"
                         " results for any number)")
     add_ray_options(p, what="the blocks of episodes (the records of --workers 1)")
+    p.add_argument("--plan-discomfort", type=float, default=None, metavar="W",
+                   help="a trained robot plans with this weight of the discomfort term in its"
+                        " look-ahead's reward estimate instead of the one it was trained with: a"
+                        " safety margin chosen at deployment; the environment's reward, and so"
+                        " the reported return, is unchanged")
+    p.add_argument("--plan-discomfort-dist", type=float, default=None, metavar="M",
+                   help="with a trained robot: the distance (m) within which its planner charges"
+                        " discomfort, instead of the trained one (0.2 in every shipped scenario)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.first_seed < 0:
@@ -158,6 +174,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--markdown applies to --paper-tables")
     if args.seeds and not args.paper_tables:
         p.error("--seeds applies to --paper-tables")
+    for flag, value in (("--plan-discomfort", args.plan_discomfort),
+                        ("--plan-discomfort-dist", args.plan_discomfort_dist)):
+        if value is None:
+            continue
+        if not (args.checkpoint or args.pretrained or args.paper_tables):
+            p.error(f"{flag} applies to a trained robot (--checkpoint PATH, --pretrained NAME or"
+                    f" --paper-tables)")
+        if not (math.isfinite(value) and value >= 0):
+            p.error(f"{flag} must be a finite number >= 0, got {value}")
     if args.ray is None:
         return _main(p, args)
     try:
@@ -176,7 +201,9 @@ def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if args.pretrained or args.checkpoint:
             device = playing_device(args.device, args.workers > 1 or args.ray is not None)
             robot = load_robot(args.checkpoint, args.pretrained, compile=args.compile,
-                               threads=args.threads, device=device)
+                               threads=args.threads, device=device,
+                               plan_discomfort=args.plan_discomfort,
+                               plan_discomfort_dist_m=args.plan_discomfort_dist)
         else:
             robot = make_robot(args.robot or "orca")
         crowds = [None] if args.humans is None else [c.strip() for c in args.humans.split(",")]
@@ -225,7 +252,9 @@ def _paper_tables_main(p: argparse.ArgumentParser, args: argparse.Namespace) -> 
         device = playing_device(args.device, args.workers > 1 or args.ray is not None)
         rows = paper_tables(args.episodes, args.first_seed, args.workers, args.compile,
                             progress=not args.no_progress, scenarios=scenarios, ray=args.ray,
-                            batch=args.batch, seeds=args.seeds, device=device)
+                            batch=args.batch, seeds=args.seeds, device=device,
+                            plan_discomfort=args.plan_discomfort,
+                            plan_discomfort_dist_m=args.plan_discomfort_dist)
         print(format_tables(rows))
         if args.markdown:
             text = format_tables(rows, markdown=True) + "\n"

@@ -546,6 +546,9 @@ def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes
                     "obstacles": len(s.obstacles), "wall_nodes": s.robot.wall_nodes,
                     "first_seed": first_seed, "split": "test",
                     "wall_clock_s": time.perf_counter() - t0})
+    planning = getattr(getattr(robot, "learner", None), "planning_discomfort", None)
+    if planning is not None:
+        summary["planning_discomfort"] = planning
     if crowd_cost:
         summary["crowd_cost"] = crowd_cost_summary([{"humans": r.crowd_cost} for r in records])
     return {"summary": summary, "episodes": [r.to_dict() for r in records]}
@@ -563,6 +566,7 @@ def format_summary(s: dict[str, Any]) -> str:
     lines = [
         f"robot {s['robot']} ({_visibility(s)}) | scenario {s['scenario']} | crowd {s['humans']}"
         f" | {s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
+        *([_planning_line(s["planning_discomfort"])] if s.get("planning_discomfort") else []),
         f"  success        {rate('success')}",
         f"  collision      {rate('collision')}",
         *([f"    with a human     {rate('collision_human')}",
@@ -600,6 +604,11 @@ def format_summary(s: dict[str, Any]) -> str:
             f" robot in personal space {cc['intrusion_steps_per_human']:.2f} steps per human",
         ]
     return "\n".join(lines)
+
+
+def _planning_line(p: dict[str, float]) -> str:
+    return (f"  planned with discomfort weight {p['discomfort']:g} within {p['discomfort_dist_m']:g} m"
+            f" (trained with {p['trained_discomfort']:g} within {p['trained_discomfort_dist_m']:g} m)")
 
 
 def _visibility(s: dict[str, Any]) -> str:

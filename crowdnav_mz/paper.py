@@ -87,12 +87,17 @@ def across_seeds(values: list[float]) -> dict[str, Any]:
 def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, compile: bool = False,
                  progress: bool = True, scenarios: list[str] | None = None,
                  ray: str | None = None, batch: int | None = None,
-                 seeds: bool = False, device: Any = "cpu") -> list[dict[str, Any]]:
+                 seeds: bool = False, device: Any = "cpu",
+                 plan_discomfort: float | None = None,
+                 plan_discomfort_dist_m: float | None = None) -> list[dict[str, Any]]:
     """Evaluate every row of :data:`PAPER` whose robot is available; one dict per row with the
     paper's figures (``paper``) and ours (``ours``: the evaluation summary, or ``None`` with a
     ``note``). ``ray``: run the episodes as Ray tasks; ``batch``: episodes a trained robot plays
     at once (both :func:`crowdnav_mz.evaluation.run_episodes`); ``device``: where the trained
-    robots plan (:func:`crowdnav_mz.agents.device.resolve_device`).
+    robots plan (:func:`crowdnav_mz.agents.device.resolve_device`); ``plan_discomfort`` /
+    ``plan_discomfort_dist_m``: the trained robots' planning margin
+    (:meth:`crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_discomfort`; the ORCA robot has no
+    planner of that kind and plays as always).
 
     With ``seeds``, a row of a trained robot is evaluated for every training seed it ships with
     (:func:`seed_variants`): ``seeds`` lists each one's robot, training seed and summary, and
@@ -124,7 +129,9 @@ def paper_tables(episodes: int = 1000, first_seed: int = 0, workers: int = 1, co
                 key = (name, row.scenario)
                 if key not in cache:
                     robot = (make_robot("orca") if name == "orca"
-                             else load_robot(pretrained=name, compile=compile, device=device))
+                             else load_robot(pretrained=name, compile=compile, device=device,
+                                             plan_discomfort=plan_discomfort,
+                                             plan_discomfort_dist_m=plan_discomfort_dist_m))
                     cache[key] = evaluate(robot, row.scenario, None, episodes, first_seed,
                                           progress=progress, workers=workers, ray=ray,
                                           batch=None if name == "orca" else batch)["summary"]
@@ -196,4 +203,12 @@ def format_tables(rows: list[dict[str, Any]], markdown: bool = False) -> str:
             fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
             lines = [head, fmt.format(*cols), *(fmt.format(*b) for b in body)]
         blocks.append("\n".join(lines))
+    planning = next((r["ours"]["planning_discomfort"] for r in rows
+                     if r["ours"] is not None and r["ours"].get("planning_discomfort")), None)
+    if planning is not None:
+        blocks.append(f"The trained robots planned with discomfort weight {planning['discomfort']:g}"
+                      f" within {planning['discomfort_dist_m']:g} m (trained with"
+                      f" {planning['trained_discomfort']:g} within"
+                      f" {planning['trained_discomfort_dist_m']:g} m); the paper's planner uses"
+                      f" the training reward.")
     return "\n\n".join(blocks)
