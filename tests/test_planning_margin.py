@@ -139,3 +139,18 @@ def test_paper_tables_say_the_trained_robots_planned_with_the_margin():
     assert "planned with discomfort weight 2 within 0.3 m" in paper.format_tables(rows)
     plain = paper.paper_tables(episodes=1, progress=False, scenarios=["simple"])
     assert "planned with" not in paper.format_tables(plain)
+
+
+def test_worker_processes_play_with_the_margin():
+    """The margin travels with the robot to worker processes: their records are the in-process
+    ones, and differ from the same robot's without the margin."""
+    def records(robot, workers):
+        return [(r["event"], r["time_s"], r["rewards"])
+                for r in evaluate(robot, "complex", episodes=4, first_seed=7, progress=False,
+                                  workers=workers)["episodes"]]
+
+    margin = load_robot(pretrained="hyp2nav-e2-complex", plan_discomfort=4.0,
+                        plan_discomfort_dist_m=0.4)
+    in_process = records(margin, 1)
+    assert records(margin, 2) == in_process
+    assert records(load_robot(pretrained="hyp2nav-e2-complex"), 1) != in_process
