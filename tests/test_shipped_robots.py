@@ -36,17 +36,16 @@ MIN_SUCCESS = {"hyp2nav-e2-doorway": 0.8, "hyp2nav-e2-cluttered": 0.8,
                "hyp2nav-e2-obstacles": 0.7, "sgd3qn-icm-complex-seed2": 0.6}
 """Success floors on the 30 test episodes below 0.9: a robot whose 1000-episode rate is near
 0.9 (doorway: 96 %, cluttered: 94 %, corridor_room: 97 %) would fail 0.9 on another CPU's
-rounding now and then. The corridor robot succeeds in 81.8 % of 1000 (it falls short of the
-95 % aimed at); 30 episodes at that rate fall below 0.6 with probability about 0.1 %. The robot
+rounding now and then. The corridor robot succeeds in 89.7 % of 1000 (it falls short of the
+95 % aimed at); 30 episodes at that rate fall below 0.6 with probability under 0.01 %. The robot
 trained on all four obstacle scenarios plays 10 episodes of each (40 in all); at its 200-episode
 rates (96.5, 95.5, 96.5 and 62.5 %, 88 % pooled) 40 fall below 0.7 with probability under 0.1 %.
 SG-D3QN-ICM's third training seed is the recipe's weak seed (82.3 % and 81.0 % of 1000 on complex);
 30 episodes at 81 % fall below 0.6 with probability about 0.2 %."""
-MIN_VALIDATION = {"hyp2nav-e128-corridor": 0.8, "hyp2nav-e2-obstacles": 0.8,
-                  "sgd3qn-icm-complex-seed2": 0.8}
-"""Validation success floors below 0.9: the corridor robot, shipped short of its aim (0.82), the
-robot for all four obstacle scenarios, whose validation pools them, corridor included (0.865), and
-SG-D3QN-ICM's third training seed, whose best validation was 0.80."""
+MIN_VALIDATION = {"hyp2nav-e2-obstacles": 0.8, "sgd3qn-icm-complex-seed2": 0.8}
+"""Validation success floors below 0.9: the robot for all four obstacle scenarios, whose
+validation pools them, corridor included (0.865), and SG-D3QN-ICM's third training seed, whose
+best validation was 0.80."""
 SHIPPED = [n for n in EXPECTED if n in pretrained.available()]
 
 
