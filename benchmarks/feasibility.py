@@ -2,7 +2,7 @@
 whose crowd does not see the robot.
 
 Rerun: ``python benchmarks/feasibility.py [--scenarios corridor,doorway,cluttered,corridor_room]
-[--crowd orca] [--episodes 200] [--cell 0.05] [--margin 0] [--out feasibility.json]``
+[--crowd orca] [--episodes 200] [--cell 0.05] [--margin 0] [--robot NAME] [--out feasibility.json]``
 
 With ``robot.visible = false`` the humans' paths do not depend on the robot until it collides
 (which ends the episode), so each test seed has one fixed crowd future
@@ -19,6 +19,10 @@ Wilson interval and the oracle's mean time to the goal, as JSON.
 ``--margin M`` keeps the oracle a further M metres from every human (not from walls): with the
 reward's discomfort distance (0.2 m) it counts the episodes that can be won without ever
 entering anyone's discomfort zone, that is without paying the reward's discomfort term.
+
+``--robot NAME`` (a shipped robot, a checkpoint or a run directory) also plays that robot on the
+same seeds and reports the seeds it fails, by event, and how many of them the oracle cannot win
+either at this margin.
 """
 
 from __future__ import annotations
@@ -103,6 +107,23 @@ def winnable(env: RobotEnv, seed: int, cell: float, margin: float = 0.0) -> floa
     return None
 
 
+def _robot_failures(robot, ref: str, scenario: str, crowd: str | None, episodes: int,
+                    times: list[float | None]) -> dict:
+    """The seeds ``robot`` (named ``ref``) fails on, by event, and how many of them the oracle
+    cannot win."""
+    from crowdnav_mz.evaluation import run_episodes
+
+    records = run_episodes(robot, scenario, humans=crowd, episodes=episodes, progress=False)
+    failed: dict[str, list[int]] = {}
+    for r in records:
+        if r.event != "success":
+            failed.setdefault(r.event, []).append(r.seed)
+    return {"name": ref, "success_rate": sum(r.event == "success" for r in records) / episodes,
+            "failed_seeds": failed,
+            "failed_not_winnable": {e: sum(times[s] is None for s in seeds)
+                                    for e, seeds in failed.items()}}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenarios", default="corridor,doorway,cluttered,corridor_room")
@@ -111,10 +132,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cell", type=float, default=0.05, help="grid cell (m)")
     p.add_argument("--margin", type=float, default=0.0,
                    help="extra clearance from every human (m; 0.2 = the discomfort distance)")
+    p.add_argument("--robot", default=None,
+                   help="also play this robot (shipped name, checkpoint or run) on the same seeds")
     p.add_argument("--out", default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     if a.episodes < 1 or not a.cell > 0 or not a.margin >= 0:
         p.error("--episodes must be >= 1, --cell > 0 and --margin >= 0")
+    robot = None
+    if a.robot:                          # before the oracle's minutes, so a bad name fails at once
+        from crowdnav_mz.agents.checkpoint import load_robot_ref
+        robot = load_robot_ref(a.robot)
     result = {"episodes": a.episodes, "cell_m": a.cell, "margin_m": a.margin, "scenarios": {}}
     for name in [x.strip() for x in a.scenarios.split(",") if x.strip()]:
         env = RobotEnv(name, humans=a.crowd, split="test")
@@ -132,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
             "oracle_time_s": float(np.mean(won)) if won else None,
             "not_winnable_seeds": [s for s, x in enumerate(times) if x is None],
             "wall_s": time.perf_counter() - t0}
+        if robot is not None:
+            result["scenarios"][name]["robot"] = _robot_failures(robot, a.robot, name, a.crowd,
+                                                                 a.episodes, times)
         print(f"{name}: {len(won)}/{a.episodes} winnable", file=sys.stderr, flush=True)
     text = json.dumps(result, indent=2)
     print(text)
