@@ -36,7 +36,8 @@ __all__ = ["available", "export", "load", "main", "manifest", "path"]
 
 RECIPE = ("target_update_episodes", "batches_per_episode", "batch_size", "buffer_size", "lr",
           "validate_every", "val_episodes", "centre_intrinsic", "intrinsic_cap", "intrinsic_fade",
-          "timeouts", "init", "step_penalty", "epsilon_floor", "discomfort")
+          "timeouts", "init", "step_penalty", "epsilon_floor", "discomfort",
+          "discomfort_dist")
 """The options a manifest's ``recipe`` records (``init``: the robot a fine-tuned run started
 from; its own training time is not in ``wall_clock_s``)."""
 

@@ -56,6 +56,12 @@ class Options:
               " (reward.discomfort, 1 in every shipped scenario): the training rewards, the"
               " planner's reward estimate and validation use it; the robot is tested on the"
               " scenario as it is", type=float, metavar="W")
+    discomfort_dist: float | None = option(
+        None, "train with the discomfort term charged within this distance (m) of a human"
+              " instead of the scenario's (reward.discomfort_dist_m, 0.2 in every shipped"
+              " scenario); like --discomfort, the training rewards, the planner's reward estimate"
+              " and validation use it, and the robot is tested on the scenario as it is",
+        type=float, metavar="M")
     humans: str | None = option(
         None, "crowd policy (a registered name or package.module:Class; default: the scenario's)")
     episodes: int = option(10_000, "training episodes in total")
@@ -124,7 +130,7 @@ resume may change them."""
 
 LEGACY_OPTIONS = {"centre_intrinsic": False, "intrinsic_cap": None, "intrinsic_fade": None,
                   "timeouts": "truncate", "init": None, "step_penalty": 0.0, "epsilon_floor": 0.0,
-                  "discomfort": None}
+                  "discomfort": None, "discomfort_dist": None}
 """What runs started before an option existed trained with: the option's value for them."""
 
 
@@ -151,13 +157,17 @@ MIX_FIELDS = (("time_step_s", lambda s: s.time_step_s), ("robot.v_pref_mps", lam
 and reward estimate, and its observation's wall nodes."""
 
 
-def load_scenarios(spec: str, discomfort: float | None = None) -> list[Any]:
+def load_scenarios(spec: str, discomfort: float | None = None,
+                   discomfort_dist: float | None = None) -> list[Any]:
     """The scenarios of ``--scenario`` loaded (with ``reward.discomfort`` replaced by
-    ``discomfort`` unless None); several must agree on :data:`MIX_FIELDS` and use unicycle
-    kinematics, else ``ValueError`` naming the scenario and what differs."""
+    ``discomfort`` and ``reward.discomfort_dist_m`` by ``discomfort_dist``, each unless None);
+    several must agree on :data:`MIX_FIELDS` and use unicycle kinematics, else ``ValueError``
+    naming the scenario and what differs."""
     from crowdnav_mz.scenario import load_scenario
 
     overrides = {} if discomfort is None else {"reward.discomfort": discomfort}
+    if discomfort_dist is not None:
+        overrides["reward.discomfort_dist_m"] = discomfort_dist
     scenarios = [load_scenario(n, **overrides) for n in scenario_names(spec)]
     for sc in scenarios:
         if sc.robot.kinematics != "unicycle":
@@ -268,10 +278,11 @@ def check_options(o: Options) -> None:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= hi):
             span = "in [0, 1]" if hi == 1.0 else "a finite number >= 0"
             raise ValueError(f"--{name.replace('_', '-')} must be {span}, got {v!r}")
-    if o.discomfort is not None and (isinstance(o.discomfort, bool)
-                                     or not isinstance(o.discomfort, (int, float))
-                                     or not (math.isfinite(o.discomfort) and o.discomfort >= 0)):
-        raise ValueError(f"--discomfort must be a finite number >= 0, got {o.discomfort!r}")
+    for name in ("discomfort", "discomfort_dist"):
+        v = getattr(o, name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                              or not (math.isfinite(v) and v >= 0)):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {v!r}")
     if o.timeouts not in ("truncate", "terminal"):
         raise ValueError(f"--timeouts must be 'truncate' or 'terminal', got {o.timeouts!r}")
 
@@ -358,7 +369,7 @@ def train(o: Options) -> dict[str, Any]:
     check_options(o)
     device = resolve_device(o.device)
     torch.set_num_threads(max(1, o.threads // 2))
-    scenarios = load_scenarios(o.scenario, o.discomfort)
+    scenarios = load_scenarios(o.scenario, o.discomfort, o.discomfort_dist)
     scenario, k = scenarios[0], len(scenarios)
     if o.buffer_size // k < o.batch_size:
         raise ValueError(f"--buffer-size {o.buffer_size} over {k} scenarios leaves"

@@ -430,3 +430,27 @@ def test_discomfort_replaces_the_reward_weight_the_robot_trains_with(tmp_path, s
         main(["--discomfort", "-1", "--out", str(tmp_path / "neg"), "--no-progress"])
     assert "--discomfort must be a finite number >= 0, got -1.0" in capsys.readouterr().err
     assert not (tmp_path / "neg").exists()
+
+
+def test_discomfort_dist_replaces_the_distance_the_robot_trains_with(tmp_path, scenario_file, capsys):
+    """``--discomfort-dist M`` charges the discomfort term within M m: the checkpoint's scenario
+    and the planner's reward estimate carry M (the weight stays the scenario's), the recipe
+    records it and the command that trains the run names it; a negative distance is refused
+    before anything is written."""
+    from crowdnav_mz.robot_training import command_line
+
+    sc = scenario_file(FEW_HUMANS, "two_circle")
+    options = _tiny(tmp_path, sc, "near", episodes=2, discomfort_dist=0.1)
+    train(options)
+    ck = load_checkpoint(tmp_path / "near" / "last.pt")
+    assert ck.scenario["reward"]["discomfort_dist_m"] == 0.1
+    assert ck.scenario["reward"]["discomfort"] == 1.0
+    assert ck.learner.reward_weights.discomfort_dist_m == 0.1
+    assert ck.learner.lookahead.w.discomfort_dist_m == 0.1
+    cfg = json.loads((tmp_path / "near" / "config.json").read_text())
+    assert cfg["options"]["discomfort_dist"] == 0.1
+    assert "--discomfort-dist 0.1" in command_line(options)
+    with pytest.raises(SystemExit):
+        main(["--discomfort-dist", "-0.5", "--out", str(tmp_path / "neg"), "--no-progress"])
+    assert "--discomfort-dist must be a finite number >= 0, got -0.5" in capsys.readouterr().err
+    assert not (tmp_path / "neg").exists()
