@@ -386,7 +386,8 @@ def episode_trajectory(robot: Any, scenario: Any = "complex", humans: Any = None
                        split: str = "test", **overrides: Any) -> dict[str, Any]:
     """One episode as :func:`run_episodes` plays it, step by step: ``positions``
     ``(steps + 1, 1 + n, 2)`` of every agent (robot first) from the reset on, the robot's
-    ``actions`` (one per step, as the robot returned them) and the ``event`` that ended it."""
+    ``actions`` (one per step, as the robot returned them), the ``event`` that ended it, the
+    agents' ``radii`` ``(1 + n,)`` and the world's ``time_step_s``."""
     env = _episode_env(robot, scenario, humans, split, overrides)
     try:
         obs, _ = env.reset(seed=seed)
@@ -399,7 +400,8 @@ def episode_trajectory(robot: Any, scenario: Any = "complex", humans: Any = None
             obs, _, terminated, truncated, info = env.step(action)
             positions.append(world.position.copy())
             if terminated or truncated:
-                return {"positions": np.array(positions), "actions": actions, "event": info["event"]}
+                return {"positions": np.array(positions), "actions": actions, "event": info["event"],
+                        "radii": world.radius.copy(), "time_step_s": world.time_step_s}
     finally:
         env.close()
 

@@ -129,6 +129,71 @@ def social_metrics(robot_pos: np.ndarray, robot_vel: np.ndarray, human_pos: np.n
             "min_ttc_s": min_ttc}
 
 
+STOPPED_SPEED_MPS = 0.05
+"""Below this speed over the last step the robot counts as standing (:func:`collision_geometry`)."""
+
+
+def collision_geometry(positions: np.ndarray, radii: np.ndarray, time_step_s: float) -> dict[str, Any]:
+    """How the last step of an episode brought the robot and a human together: the anatomy of a
+    robot–human collision, from the positions of every agent (robot first) at the step's start
+    and end, ``positions`` ``(≥ 2, 1 + n, 2)`` (only the last two rows are read), ``radii``
+    ``(1 + n,)`` and the step's length.
+
+    The human is the one whose closest surface distance to the robot during the step, under
+    linear motion at the step's displacements (the environment's collision rule), is smallest.
+    With ``u`` the unit vector from the robot to that human at the step's start and ``v_R``,
+    ``v_H`` the step's velocities, the returned dict holds:
+
+    * ``human``: the human's index (0 = the first human), ``surface_gap_m``: that closest
+      distance (negative: the discs overlapped);
+    * ``robot_speed_mps``, ``human_speed_mps``;
+    * ``bearing_deg``: the angle between the robot's direction of travel and ``u`` (0 = dead
+      ahead, 180 = right behind), ``None`` when the robot moved slower than
+      :data:`STOPPED_SPEED_MPS`; ``where``: ``"ahead"`` (below 60°), ``"beside"`` (60–120°),
+      ``"behind"`` (above 120°) or ``"standing"``;
+    * ``closing_speed_mps``: how fast the centres approached, ``v_R·u − v_H·u``, and
+      ``human_share``: the human's part of it, ``−v_H·u`` over the sum of both parts counted
+      where positive (1: the human walked into a robot that was not moving towards it; 0: the
+      robot drove into a human who was not coming; ``None`` when neither approached).
+
+    ``ValueError`` for arrays of the wrong shape or a scene without humans.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    r = np.asarray(radii, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[0] < 2 or pos.shape[2] != 2:
+        raise ValueError(f"positions must be (steps + 1 >= 2, agents, 2), got shape {pos.shape}")
+    if pos.shape[1] < 2:
+        raise ValueError("collision_geometry needs the robot and at least one human")
+    if r.shape != (pos.shape[1],):
+        raise ValueError(f"radii must be one per agent ({pos.shape[1]}), got shape {r.shape}")
+    if not time_step_s > 0:
+        raise ValueError(f"time_step_s must be positive, got {time_step_s!r}")
+    start, end = pos[-2], pos[-1]
+    vel = (end - start) / time_step_s
+    dp = start[1:] - start[0]
+    dv = vel[1:] - vel[0]
+    vv = (dv * dv).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.where(vv > 0, np.clip(-(dp * dv).sum(axis=1) / vv, 0.0, time_step_s), 0.0)
+    gaps = np.hypot(*(dp + dv * tau[:, None]).T) - r[0] - r[1:]
+    i = int(np.argmin(gaps))
+    dist = float(np.hypot(*dp[i]))
+    u = dp[i] / dist if dist > 0 else np.zeros(2)
+    v_robot, v_human = vel[0], vel[1 + i]
+    robot_speed = float(np.hypot(*v_robot))
+    robot_part, human_part = float(v_robot @ u), float(-(v_human @ u))
+    if robot_speed < STOPPED_SPEED_MPS:
+        bearing, where = None, "standing"
+    else:
+        bearing = math.degrees(math.acos(max(-1.0, min(1.0, robot_part / robot_speed))))
+        where = "ahead" if bearing < 60 else "beside" if bearing <= 120 else "behind"
+    total = max(robot_part, 0.0) + max(human_part, 0.0)
+    return {"human": i, "surface_gap_m": float(gaps[i]), "robot_speed_mps": robot_speed,
+            "human_speed_mps": float(np.hypot(*v_human)), "bearing_deg": bearing, "where": where,
+            "closing_speed_mps": robot_part + human_part,
+            "human_share": max(human_part, 0.0) / total if total > 0 else None}
+
+
 def discounted_returns(rewards: Sequence[float], gamma: float) -> np.ndarray:
     """``G_t = Σ_k γ^k r_{t+k}`` for every step ``t`` (a backward recursion)."""
     out = np.zeros(len(rewards))
