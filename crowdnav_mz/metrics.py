@@ -172,10 +172,10 @@ def collision_geometry(positions: np.ndarray, radii: np.ndarray, time_step_s: fl
     vel = (end - start) / time_step_s
     dp = start[1:] - start[0]
     dv = vel[1:] - vel[0]
-    vv = (dv * dv).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tau = np.where(vv > 0, np.clip(-(dp * dv).sum(axis=1) / vv, 0.0, time_step_s), 0.0)
-    gaps = np.hypot(*(dp + dv * tau[:, None]).T) - r[0] - r[1:]
+    from crowdnav_mz._kernels import closest_approach   # the environment's formula
+
+    gaps = np.array([closest_approach(*dp[j], *dv[j], time_step_s) for j in range(len(dp))]) \
+        - r[0] - r[1:]
     i = int(np.argmin(gaps))
     dist = float(np.hypot(*dp[i]))
     u = dp[i] / dist if dist > 0 else np.zeros(2)
