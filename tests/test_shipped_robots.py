@@ -13,6 +13,7 @@ EXPECTED = {
     "hyp2nav-e2-complex": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-seed1": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-seed2": ("hyp2nav", 2, "hyper", "complex", 55_492),
+    "hyp2nav-e2-complex-full": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-d2": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-d2-seed1": ("hyp2nav", 2, "hyper", "complex", 55_492),
     "hyp2nav-e2-complex-d2-seed2": ("hyp2nav", 2, "hyper", "complex", 55_492),
