@@ -115,7 +115,9 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
                compile: bool = False, threads: int | None = None,
                map_location: str = "cpu", device: Any = "cpu",
                plan_discomfort: float | None = None,
-               plan_discomfort_dist_m: float | None = None) -> D3QNRobot:
+               plan_discomfort_dist_m: float | None = None,
+               plan_foresight: tuple[float, float] | None = None,
+               route: Any = None) -> Any:
     """A trained robot (:class:`~crowdnav_mz.agents.d3qn.D3QNRobot`) from a robot checkpoint
     (``best.pt`` / ``last.pt`` of a run; the robot is named by the checkpoint's label) or the
     shipped robot named ``pretrained`` (:mod:`crowdnav_mz.agents.shipped`; named so): exactly one
@@ -124,7 +126,12 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
     the robot's networks act (:func:`crowdnav_mz.agents.device.resolve_device`: ``auto``, ``cpu``,
     ``cuda``, ``cuda:N``). ``plan_discomfort`` / ``plan_discomfort_dist_m``: the planner's
     discomfort weight and distance, where they should differ from the trained ones
-    (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_discomfort`).
+    (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_discomfort`); ``plan_foresight``
+    ``(horizon_s, weight)``: the planner's foresight
+    (:meth:`~crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_foresight`); ``route`` (a
+    :class:`~crowdnav_mz.agents.route.RouteConfig`): the robot comes wrapped in
+    :class:`~crowdnav_mz.agents.route.RouteRecovery`, which routes it round what blocks it when
+    it stalls.
 
     ``ValueError`` for neither or both, for an unknown shipped name and for a file that is not a
     robot checkpoint (:func:`load_checkpoint`); ``FileNotFoundError`` for a missing file."""
@@ -141,8 +148,14 @@ def load_robot(checkpoint: str | os.PathLike | None = None, pretrained: str | No
     ckpt = load_checkpoint(path, map_location, device)
     robot = D3QNRobot(ckpt.learner, name=ckpt.label if pretrained is None else pretrained)
     robot.learner.set_planning_discomfort(plan_discomfort, plan_discomfort_dist_m)
+    if plan_foresight is not None:
+        robot.learner.set_planning_foresight(*plan_foresight)
     if compile:
         robot.learner.compile()
+    if route is not None:
+        from crowdnav_mz.agents.route import RouteRecovery
+
+        return RouteRecovery(robot, route)
     return robot
 
 

@@ -339,6 +339,32 @@ class D3QNLearner:
         self.lookahead.w = dataclasses.replace(self.lookahead.w, **changes)
         return self.lookahead.w
 
+    def set_planning_foresight(self, horizon_s: float, weight: float) -> None:
+        """Plan with foresight: the look-ahead's reward estimate also charges the risk of a
+        contact up to ``horizon_s`` s after the step, ``weight`` times the collision reward at
+        its fullest (:class:`crowdnav_mz.agents.planning.Lookahead`; ``weight`` 0 turns it off).
+        Like :meth:`set_planning_discomfort`, only the planner's ranking changes; ``ValueError``
+        names a value out of range."""
+        for label, value, low in (("foresight horizon", horizon_s, "> 0"),
+                                  ("foresight weight", weight, ">= 0")):
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not math.isfinite(value) or value < 0 or (low == "> 0" and value == 0)):
+                raise ValueError(f"the planner's {label} must be a finite number {low},"
+                                 f" got {value!r}")
+        if self.compiled:
+            raise ValueError("set the planner's foresight before compiling the learner (the"
+                             " compiled planner keeps the reward estimate it was traced with)")
+        self.lookahead.foresight_s, self.lookahead.foresight_weight = float(horizon_s), float(weight)
+
+    @property
+    def planning_foresight(self) -> dict[str, float] | None:
+        """The planner's foresight horizon and weight where :meth:`set_planning_foresight` set
+        them, else ``None``."""
+        la = self.lookahead
+        if la.foresight_weight <= 0:
+            return None
+        return {"horizon_s": la.foresight_s, "weight": la.foresight_weight}
+
     @property
     def planning_discomfort(self) -> dict[str, float] | None:
         """The planner's discomfort weight and distance where :meth:`set_planning_discomfort`

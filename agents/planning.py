@@ -26,7 +26,7 @@ from torch import Tensor
 
 from crowdnav_mz.agents.networks import split_walls
 from crowdnav_mz.scenario import RewardSpec
-from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY,
+from crowdnav_mz.spaces import (DEFAULT_TIME_STEP_S, H_POS, H_VEL, H_PX, H_PY, H_RADIUS_SUM, H_VX, H_VY,
                                 HUMAN_DIM, R_GOAL_DIST, R_GOAL_HEADING, R_HEADING, R_POS,
                                 R_RADIUS, R_V_PREF, R_VX, R_VY, ROBOT_DIM, W_AHEAD, W_BACK, W_DIR,
                                 W_DX, W_DY, W_MASK, W_POS, W_PX, W_PY, WALL_DIM, unicycle_actions)
@@ -86,6 +86,22 @@ def segment_distance(p0: Tensor, p1: Tensor, a: Tensor, b: Tensor) -> Tensor:
     return torch.where(crosses, torch.zeros_like(d), d)
 
 
+def time_to_contact(rel_pos: torch.Tensor, rel_vel: torch.Tensor, reach: torch.Tensor
+                    ) -> torch.Tensor:
+    """Time ``(...)`` until discs at relative position ``rel_pos`` ``(..., 2)``, moving at relative
+    velocity ``rel_vel`` ``(..., 2)``, come within ``reach`` (their radius sum) of each other: 0
+    if they already are, ``inf`` if they never will; the torch form of
+    :func:`crowdnav_mz.metrics.time_to_collision`."""
+    a = (rel_vel * rel_vel).sum(-1)
+    b = 2 * (rel_pos * rel_vel).sum(-1)
+    c = (rel_pos * rel_pos).sum(-1) - reach * reach
+    disc = b * b - 4 * a * c
+    tau = (-b - torch.sqrt(disc.clamp_min(0))) / (2 * a).clamp_min(1e-12)
+    hit = (a > 0) & (b < 0) & (disc >= 0)
+    return torch.where(c <= 0, torch.zeros_like(tau),
+                       torch.where(hit, tau, torch.full_like(tau, float("inf"))))
+
+
 def wall_segments(walls: Tensor) -> tuple[Tensor, Tensor]:
     """The two ends ``(..., 2)`` of wall nodes ``walls`` ``(..., WALL_DIM)``: the closest point
     minus ``W_BACK`` and plus ``W_AHEAD`` times the edge's direction."""
@@ -103,13 +119,22 @@ class Lookahead:
     edges again each step, so a node may differ from the environment's when the nearest edges
     change); :meth:`estimate_reward` charges a collision when the robot's path over the step comes
     within its radius of a node's segment, the environment's swept-circle test
-    (:meth:`crowdnav_mz.world.World.obstacle_contact_during_step`) on the edges it sees."""
+    (:meth:`crowdnav_mz.world.World.obstacle_contact_during_step`) on the edges it sees.
+
+    With ``foresight_weight`` ``W > 0`` (and ``foresight_s`` ``H > 0``; both 0, off, unless a
+    planner sets them: :meth:`crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_foresight`),
+    :meth:`estimate_reward` also charges ``W`` times the collision reward times the step's
+    :meth:`foresight_risk`, the risk of a contact up to ``H`` s after the step, and the full
+    ``W`` times the collision reward for a step that collides, so that no risk is charged more
+    than a collision; a step that reaches the goal is charged nothing."""
 
     def __init__(self, time_step_s: float = DEFAULT_TIME_STEP_S,
                  weights: RewardSpec = RewardSpec(), wall_nodes: int = 0) -> None:
         self.dt = float(time_step_s)
         self.w = weights
         self.wall_nodes = int(wall_nodes)
+        self.foresight_s = 0.0
+        self.foresight_weight = 0.0
         rot, speed = unicycle_actions(1.0)   # speeds scale with the observation's v_pref
         self.rotation = torch.tensor(rot, dtype=torch.float32)
         self.speed_fraction = torch.tensor(speed, dtype=torch.float32)
@@ -222,4 +247,20 @@ class Lookahead:
                                torch.where(success, torch.full_like(dg_after, w.success),
                                            torch.zeros_like(dg_after)))
         reward = terminal + w.progress * (dg_before - dg_after) + w.discomfort * discomfort
+        if self.foresight_weight > 0:
+            risk = torch.where(collision, torch.ones_like(dg_after),
+                               self.foresight_risk(obs, action, humans_next) * ~success)
+            reward = reward + self.foresight_weight * w.collision * risk
         return reward, collision | success
+
+    def foresight_risk(self, obs: Tensor, action: Tensor, humans_next: Tensor) -> Tensor:
+        """``max over humans of clamp(1 − τ/H, 0, 1)`` ``(B,)``, ``H`` = :attr:`foresight_s`:
+        ``τ`` the time after the step until the robot, moving on at the action's velocity, and
+        a human, moving on at its velocity in ``humans_next``, first touch (0 without humans)."""
+        vel, _, p = self.displacement(obs, action)
+        humans = split_walls(obs, self.wall_nodes)[1]
+        if not humans.shape[1] or self.foresight_s <= 0:
+            return torch.zeros(obs.shape[0], device=obs.device)
+        tau = time_to_contact(humans_next[..., H_POS] - p[:, None, :],
+                              humans_next[..., H_VEL] - vel[:, None, :], humans[..., H_RADIUS_SUM])
+        return torch.clamp(1 - tau / self.foresight_s, 0.0, 1.0).amax(-1)

@@ -1,7 +1,9 @@
 """Decision latency of the planning robot: one observation in, one action out (batch of one).
 
 Rerun: ``python benchmarks/decision_latency.py [--checkpoint runs/x/best.pt] [--repeats 2000]``,
-``python benchmarks/decision_latency.py --walls`` for the cost of wall nodes.
+``python benchmarks/decision_latency.py --walls`` for the cost of wall nodes,
+``python benchmarks/decision_latency.py --recovery [--robot hyp2nav-e128-corridor]`` for the
+cost of the planner's foresight and of a route-recovery step.
 
 Prints a JSON list, one record per (model, number of humans): the median and 90th-percentile
 wall time of ``D3QNRobot.act(obs)`` — the state predictor, the look-ahead of all 81 actions, the
@@ -22,6 +24,12 @@ reports 30.6 ms (Hyp²Nav) and 13.4 ms (SafeCrowdNav) on its hardware.
 twin (the same model with ``wall_nodes``, default 6) on ``complex`` with the pillars of
 :data:`PILLARS` (every observation then holds real wall nodes), timed alternately in one run;
 ``walls_over_open`` is the ratio of the medians, compiled (``eager_walls_over_open``: eager).
+
+``--recovery``: a shipped obstacle-aware robot (``--robot``) on 200 ``corridor`` observations,
+timed alternately in one run: its own decision (eager, batch of one), the decision with
+foresight (``evaluate --plan-foresight 0.5:2``), and one step of the route it follows when
+stalled (:meth:`crowdnav_mz.agents.route.RouteRecovery.route_action`, which plans the route
+afresh each step; ``evaluate --route-recovery``); the ratios are over the robot's own decision.
 """
 
 from __future__ import annotations
@@ -127,6 +135,29 @@ def walls_main(a: argparse.Namespace) -> list[dict]:
     return records
 
 
+def recovery_main(a: argparse.Namespace) -> dict:
+    """The ``--recovery`` record (module docstring)."""
+    from crowdnav_mz.agents.route import RouteRecovery
+
+    obs = observations("corridor", 200)
+    plain = load_robot(pretrained=a.robot)
+    foresight = load_robot(pretrained=a.robot, plan_foresight=(0.5, 2.0))
+    route = RouteRecovery(load_robot(pretrained=a.robot, plan_foresight=(0.5, 2.0)))
+    fns = {"plain": plain.act, "foresight": foresight.act, "route_step": route.route_action}
+    times = {k: [] for k in fns}
+    for _ in range(4):                              # alternate, so all see the same machine load
+        for k, fn in fns.items():
+            times[k] += timeit(fn, obs, max(1, a.repeats // (40 if k == "route_step" else 8)))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    rec = {"benchmark": "decision_latency_recovery", "robot": a.robot, "scenario": "corridor",
+           **{f"{k}_median_ms": 1e3 * v for k, v in med.items()},
+           "foresight_over_plain": med["foresight"] / med["plain"],
+           "route_step_over_plain": med["route_step"] / med["plain"],
+           "threads": a.threads, "machine": platform.processor() or platform.machine()}
+    print(json.dumps(rec), flush=True)
+    return rec
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", default=None, help="time this trained robot (default: fresh models)")
@@ -134,11 +165,14 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads (evaluate's default)")
     p.add_argument("--walls", action="store_true", help="open floor against wall nodes at 10 humans")
     p.add_argument("--wall-nodes", type=int, default=6, help="wall nodes of --walls")
+    p.add_argument("--recovery", action="store_true",
+                   help="a shipped robot's decision against foresight and a route step")
+    p.add_argument("--robot", default="hyp2nav-e128-corridor", help="the robot of --recovery")
     p.add_argument("--out", default=None)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    if a.walls:
-        records = walls_main(a)
+    if a.recovery or a.walls:
+        records = recovery_main(a) if a.recovery else walls_main(a)
         if a.out:
             with open(a.out, "w") as f:
                 json.dump(records, f, indent=1)

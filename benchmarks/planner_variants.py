@@ -22,15 +22,24 @@ the robot was stuck (it ended within 0.5 m of where it was 10 s before), as JSON
 * ``margin=W:M``: the planner's discomfort charged with weight W within M m of a human
   (``evaluate --plan-discomfort W --plan-discomfort-dist M``);
 * ``foresight=H:W``: the planner's reward estimate also charges ``W`` times the collision reward
-  times ``1 − τ/H`` (:func:`foresight_risk`), ``τ`` the time after the step until the robot,
-  keeping the action's velocity, first touches a human keeping its predicted velocity (``τ ≥
-  H``: nothing). A one-step look-ahead sees a human walking at a standing or wall-bound robot
-  only once the contact is inside the step; this sees it up to ``H`` s ahead. Walls are charged
-  as before, within the step only.
+  times ``1 − τ/H`` (:meth:`crowdnav_mz.agents.planning.Lookahead.foresight_risk`), ``τ`` the
+  time after the step until the robot, keeping the action's velocity, first touches a human
+  keeping its predicted velocity (``τ ≥ H``: nothing), and a step that collides ``W`` times the
+  collision reward on top (``evaluate --plan-foresight H:W``). A one-step look-ahead sees a
+  human walking at a standing or wall-bound robot only once the contact is inside the step;
+  this sees it up to ``H`` s ahead. Walls are charged as before, within the step only;
+* ``route=S:M``: the robot wrapped in :class:`crowdnav_mz.agents.route.RouteRecovery`: once
+  its distance to the goal has fallen by less than 0.3 m in ``S`` s, it follows a shortest
+  route round the walls and the humans, ``M`` m clear of standing ones (a squeeze without the
+  margin where nothing wider is free), until it is 1 m closer to the goal (``routed_seeds``:
+  the episodes in which the route acted). It plays episodes one by one.
 
-These are experiments on the planner, not options of ``evaluate``: the width, depth and foresight
-variants run one by one in this script only, and the episodes default to the ``val`` split so
-that a variant is never chosen on test seeds.
+Variants combine with ``+`` (``foresight=0.5:2+route=5:0.1``), each kind once.
+
+These are experiments on the planner: the width and depth variants exist in this script only
+(foresight and the route are also options of ``evaluate``, ``--plan-foresight H:W`` and
+``--route-recovery S:M``), and the episodes default to the ``val`` split so that a variant is
+never chosen on test seeds.
 """
 
 from __future__ import annotations
@@ -47,10 +56,9 @@ import numpy as np
 import torch
 
 from crowdnav_mz.agents.d3qn import N_ACTIONS
-from crowdnav_mz.agents.networks import split_walls
+from crowdnav_mz.agents.route import RouteConfig, RouteRecovery
 from crowdnav_mz.files import write_json_atomic
 from crowdnav_mz.metrics import wilson_interval
-from crowdnav_mz.spaces import H_POS, H_RADIUS_SUM, H_VEL
 
 
 def parse_variant(text: str) -> tuple[str, tuple]:
@@ -87,53 +95,14 @@ def parse_variant(text: str) -> tuple[str, tuple]:
             if not (np.isfinite(weight) and weight >= 0):
                 raise ValueError("the weight must be finite and >= 0")
             return kind, (horizon, weight)
-        raise ValueError("the kind must be width, depth, margin or foresight")
+        if kind == "route":
+            st, _, m = value.partition(":")
+            stall, margin = float(st), float(m)
+            RouteConfig(stall_s=stall, margin_m=margin)       # its own checks, named
+            return kind, (stall, margin)
+        raise ValueError("the kind must be width, depth, margin, foresight or route")
     except ValueError as e:
         raise ValueError(f"planner variant {text!r}: {e}") from None
-
-
-def time_to_contact(rel_pos: torch.Tensor, rel_vel: torch.Tensor, reach: torch.Tensor
-                    ) -> torch.Tensor:
-    """Time ``(...)`` until discs at relative position ``rel_pos`` ``(..., 2)``, moving at relative
-    velocity ``rel_vel`` ``(..., 2)``, come within ``reach`` (their radius sum) of each other: 0
-    if they already are, ``inf`` if they never will; the torch form of
-    :func:`crowdnav_mz.metrics.time_to_collision`."""
-    a = (rel_vel * rel_vel).sum(-1)
-    b = 2 * (rel_pos * rel_vel).sum(-1)
-    c = (rel_pos * rel_pos).sum(-1) - reach * reach
-    disc = b * b - 4 * a * c
-    tau = (-b - torch.sqrt(disc.clamp_min(0))) / (2 * a).clamp_min(1e-12)
-    hit = (a > 0) & (b < 0) & (disc >= 0)
-    return torch.where(c <= 0, torch.zeros_like(tau),
-                       torch.where(hit, tau, torch.full_like(tau, float("inf"))))
-
-
-def foresight_risk(lookahead, obs: torch.Tensor, action: torch.Tensor, humans_next: torch.Tensor,
-                   horizon_s: float) -> torch.Tensor:
-    """``max over humans of clamp(1 − τ/H, 0, 1)`` ``(B,)``: ``τ`` the time after the step until
-    the robot, moving on at the action's velocity, and a human, moving on at its velocity in
-    ``humans_next``, first touch (the ``foresight`` variant; module docstring)."""
-    vel, _, p = lookahead.displacement(obs, action)
-    humans = split_walls(obs, lookahead.wall_nodes)[1]
-    if not humans.shape[1]:
-        return torch.zeros(obs.shape[0], device=obs.device)
-    tau = time_to_contact(humans_next[..., H_POS] - p[:, None, :],
-                          humans_next[..., H_VEL] - vel[:, None, :], humans[..., H_RADIUS_SUM])
-    return torch.clamp(1 - tau / horizon_s, 0.0, 1.0).amax(-1)
-
-
-def with_foresight(learner, horizon_s: float, weight: float) -> None:
-    """Make ``learner``'s planner charge :func:`foresight_risk` (this learner only; episodes that
-    the step itself ends are charged as before)."""
-    la = learner.lookahead
-    plain = la.estimate_reward
-
-    def estimate_reward(obs, action, humans_next):
-        r, done = plain(obs, action, humans_next)
-        risk = foresight_risk(la, obs, action, humans_next, horizon_s)
-        return r + weight * la.w.collision * risk * (~done), done
-
-    la.estimate_reward = estimate_reward
 
 
 def _scores(learner, obs: torch.Tensor, widths: tuple[int, ...]):
@@ -161,23 +130,51 @@ def plan_depth(learner, obs: torch.Tensor, widths: tuple[int, ...]) -> torch.Ten
         return top.gather(1, score.argmax(-1)[:, None]).squeeze(1)
 
 
-def robot_with(ref: str, kind: str, values: tuple):
-    """The robot ``ref`` loaded afresh and set to plan with the variant."""
+def parse_variants(text: str) -> list[tuple[str, tuple]]:
+    """A variant or several joined by ``+`` (``foresight=0.5:2+route=5:0.1``), each as
+    :func:`parse_variant` reads it; a kind may appear once."""
+    parts = [parse_variant(t) for t in text.split("+")]
+    kinds = [k for k, _ in parts]
+    if len(set(kinds)) != len(kinds):
+        raise ValueError(f"planner variant {text!r}: each kind at most once")
+    return parts
+
+
+def robot_for(ref: str, text: str):
+    """The robot ``ref`` loaded afresh with every variant of ``text`` (:func:`parse_variants`)."""
+    return robot_with(ref, *zip(*parse_variants(text)))
+
+
+def robot_with(ref: str, kinds, values):
+    """The robot ``ref`` loaded afresh and set to plan with the variant ``kinds``/``values``
+    (one kind and its values, or tuples of several); with ``route``, wrapped in
+    :class:`crowdnav_mz.agents.route.RouteRecovery`."""
     from crowdnav_mz.agents.checkpoint import load_robot_ref
 
+    if isinstance(kinds, str):
+        kinds, values = (kinds,), (values,)
     robot = load_robot_ref(ref)
-    learner = robot.learner
+    route = None
+    for kind, v in zip(kinds, values):
+        if kind == "route":
+            route = RouteConfig(stall_s=v[0], margin_m=v[1])
+        else:
+            _apply(robot.learner, kind, v)
+    return robot if route is None else RouteRecovery(robot, route)
+
+
+def _apply(learner, kind: str, values: tuple) -> None:
+    """Set ``learner``'s planner to the variant (not ``route``, which wraps the robot)."""
     if kind == "width":
         learner.train_config = dataclasses.replace(learner.train_config, planning_width=values[0])
     elif kind == "foresight":
-        with_foresight(learner, *values)
+        learner.set_planning_foresight(*values)
     elif kind == "depth":
         widths = values[1]
         learner.plan_blocks = types.MethodType(lambda self, obs: plan_depth(self, obs, widths),
                                                learner)
     else:
         learner.set_planning_discomfort(*values)
-    return robot
 
 
 def _rate(k: int, n: int) -> dict[str, float | list[float]]:
@@ -189,10 +186,10 @@ def measure(ref: str, scenario: str, episodes: int, split: str, variant: str) ->
     """One variant's figures on seeds ``0 … episodes − 1`` of ``split``."""
     from crowdnav_mz.evaluation import run_episodes
 
-    kind, values = parse_variant(variant)
     t0 = time.perf_counter()
-    robot = robot_with(ref, kind, values)
+    robot = robot_for(ref, variant)
     records = run_episodes(robot, scenario, episodes=episodes, split=split, progress=False)
+    routed = sorted(getattr(robot, "routed_seeds", []))
     events = Counter("wall_collision" if r.event == "collision" and r.collided_with == "obstacle"
                      else r.event for r in records)
     times = [r.time_s for r in records if r.event == "success"]
@@ -203,6 +200,7 @@ def measure(ref: str, scenario: str, episodes: int, split: str, variant: str) ->
             "timeout": _rate(events["timeout"], episodes),
             "navigation_time_s": float(np.mean(times)) if times else None,
             "failed_seeds": sorted(r.seed for r in records if r.event != "success"),
+            "routed_seeds": routed,
             "stuck_timeouts": stuck_timeouts(robot, scenario, split,
                                              [r.seed for r in records if r.event == "timeout"]),
             "wall_s": time.perf_counter() - t0}
@@ -239,14 +237,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=400, help="seeds 0 … episodes − 1 of --split")
     p.add_argument("--split", default="val", choices=("train", "val", "test"))
     p.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
-                   help="width=W, depth=D:W1,…,WD, margin=W:M, foresight=H:W (module docstring)")
+                   help="width=W, depth=D:W1,…,WD, margin=W:M, foresight=H:W, route=S:M, or"
+                        " several joined by + (module docstring)")
     p.add_argument("--out", default=None, help="also write the JSON here")
     a = p.parse_args(argv)
     if a.episodes < 1:
         p.error("--episodes must be >= 1")
     try:
         for v in a.variants:                  # every variant checked before the first episode
-            parse_variant(v)
+            parse_variants(v)
     except ValueError as e:
         p.error(str(e))
     result = {"robot": a.robot, "scenario": a.scenario, "split": a.split, "episodes": a.episodes,

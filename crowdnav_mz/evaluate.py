@@ -139,6 +139,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plan-discomfort-dist", type=float, default=None, metavar="M",
                    help="with a trained robot: the distance (m) within which its planner charges"
                         " discomfort, instead of the trained one (0.2 in every shipped scenario)")
+    p.add_argument("--plan-foresight", default=None, metavar="H:W",
+                   help="a trained robot's planner also charges the risk of a contact up to H s"
+                        " after each step, at most W times the collision reward (the robot and"
+                        " the humans moving on at their velocities); off by default")
+    p.add_argument("--route-recovery", nargs="?", const="5:0.1", default=None, metavar="S:M",
+                   help="a trained robot that has gained less than 0.3 m on its goal in S s (default"
+                        " 5) follows a shortest route round the walls and the humans, M m"
+                        " (default 0.1) clear of standing ones, until it is 1 m closer; it then"
+                        " plays one episode at a time")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.first_seed < 0:
@@ -183,6 +192,23 @@ def main(argv: list[str] | None = None) -> int:
                     f" --paper-tables)")
         if not (math.isfinite(value) and value >= 0):
             p.error(f"{flag} must be a finite number >= 0, got {value}")
+    args.plan_foresight = _pair(p, "--plan-foresight", args.plan_foresight)
+    args.route_recovery = _pair(p, "--route-recovery", args.route_recovery)
+    for flag, value in (("--plan-foresight", args.plan_foresight),
+                        ("--route-recovery", args.route_recovery)):
+        if value is not None and not (args.checkpoint or args.pretrained):
+            p.error(f"{flag} applies to a trained robot (--checkpoint PATH or --pretrained NAME)")
+    if args.route_recovery is not None and args.compile:
+        p.error("--route-recovery plays one observation at a time with the batched planner;"
+                " leave out --compile")
+    if args.route_recovery is not None:
+        from crowdnav_mz.agents.route import RouteConfig
+
+        try:
+            args.route_recovery = RouteConfig(stall_s=args.route_recovery[0],
+                                              margin_m=args.route_recovery[1])
+        except ValueError as exc:
+            p.error(f"--route-recovery: {exc}")
     if args.ray is None:
         return _main(p, args)
     try:
@@ -191,6 +217,20 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as exc:
         fail(p, exc)
     return 0
+
+
+def _pair(p: argparse.ArgumentParser, flag: str, text: str | None) -> tuple[float, float] | None:
+    """``A:B`` as two finite numbers (``None`` stays ``None``); a parser error names the flag."""
+    if text is None:
+        return None
+    a, sep, b = text.partition(":")
+    try:
+        pair = (float(a), float(b))
+    except ValueError:
+        pair = None
+    if not sep or pair is None or not all(math.isfinite(x) for x in pair):
+        p.error(f"{flag} takes two numbers as A:B (for instance 0.5:2), got {text!r}")
+    return pair
 
 
 def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
@@ -203,7 +243,8 @@ def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             robot = load_robot(args.checkpoint, args.pretrained, compile=args.compile,
                                threads=args.threads, device=device,
                                plan_discomfort=args.plan_discomfort,
-                               plan_discomfort_dist_m=args.plan_discomfort_dist)
+                               plan_discomfort_dist_m=args.plan_discomfort_dist,
+                               plan_foresight=args.plan_foresight, route=args.route_recovery)
         else:
             robot = make_robot(args.robot or "orca")
         crowds = [None] if args.humans is None else [c.strip() for c in args.humans.split(",")]

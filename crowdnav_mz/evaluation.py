@@ -11,6 +11,7 @@ every long loop.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -551,6 +552,12 @@ def evaluate(robot: Any, scenario: Any = "complex", humans: Any = None, episodes
     planning = getattr(getattr(robot, "learner", None), "planning_discomfort", None)
     if planning is not None:
         summary["planning_discomfort"] = planning
+    foresight = getattr(getattr(robot, "learner", None), "planning_foresight", None)
+    if foresight is not None:
+        summary["planning_foresight"] = foresight
+    route = getattr(robot, "config", None)
+    if getattr(robot, "routed_seeds", None) is not None and route is not None:
+        summary["route_recovery"] = dataclasses.asdict(route)
     if crowd_cost:
         summary["crowd_cost"] = crowd_cost_summary([{"humans": r.crowd_cost} for r in records])
     return {"summary": summary, "episodes": [r.to_dict() for r in records]}
@@ -569,6 +576,12 @@ def format_summary(s: dict[str, Any]) -> str:
         f"robot {s['robot']} ({_visibility(s)}) | scenario {s['scenario']} | crowd {s['humans']}"
         f" | {s['episodes']} test episodes (seeds {s['first_seed']}..{s['first_seed'] + s['episodes'] - 1})",
         *([_planning_line(s["planning_discomfort"])] if s.get("planning_discomfort") else []),
+        *([f"  planner foresight {s['planning_foresight']['horizon_s']:g} s,"
+           f" weight {s['planning_foresight']['weight']:g}"] if s.get("planning_foresight") else []),
+        *([f"  route recovery after {s['route_recovery']['stall_s']:g} s without"
+           f" {s['route_recovery']['stall_progress_m']:g} m of progress,"
+           f" {s['route_recovery']['margin_m']:g} m clear of standing humans"]
+          if s.get("route_recovery") else []),
         f"  success        {rate('success')}",
         f"  collision      {rate('collision')}",
         *([f"    with a human     {rate('collision_human')}",

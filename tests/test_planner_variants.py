@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from crowdnav_mz.agents.checkpoint import load_robot_ref
-from crowdnav_mz.agents.planning import Lookahead
+from crowdnav_mz.agents.planning import Lookahead, time_to_contact
 from crowdnav_mz.metrics import time_to_collision
 from crowdnav_mz.spaces import (H_PX, H_RADIUS_SUM, H_VX, R_GOAL_DIST, R_RADIUS, R_V_PREF,
                                 ROBOT_DIM, unicycle_actions)
@@ -87,22 +87,45 @@ def _action(rotation: float, speed: float) -> torch.Tensor:
     return torch.tensor([int(np.flatnonzero(np.isclose(rot, rotation) & np.isclose(spd, speed))[0])])
 
 
-def test_foresight_charges_the_contact_a_standing_robot_meets_after_the_step(pv):
+def _risk(obs, action, humans_next, horizon_s):
     la = Lookahead()
+    la.foresight_s = horizon_s
+    return la.foresight_risk(obs, action, humans_next).item()
+
+
+def test_foresight_charges_the_contact_a_standing_robot_meets_after_the_step():
     obs, humans_next = _head_on()
     stop = torch.tensor([0])
     # after the step the human is 1.25 m ahead, closing at 1 m/s: contact 0.65 s later
-    assert pv.foresight_risk(la, obs, stop, humans_next, 1.0).item() == pytest.approx(0.35, abs=1e-6)
-    assert pv.foresight_risk(la, obs, stop, humans_next, 0.5).item() == 0.0
+    assert _risk(obs, stop, humans_next, 1.0) == pytest.approx(0.35, abs=1e-6)
+    assert _risk(obs, stop, humans_next, 0.5) == 0.0
     # stepping aside at full speed (a quarter turn) leaves the human's lane: no contact ahead
     aside = _action(np.pi / 2, 1.0)
-    assert pv.foresight_risk(la, obs, aside, humans_next, 2.0).item() == 0.0
+    assert _risk(obs, aside, humans_next, 2.0) == 0.0
     # walking on at the human makes the contact come sooner: (1.0 - 0.6) / 2 = 0.2 s
     on = _action(0.0, 1.0)
-    assert pv.foresight_risk(la, obs, on, humans_next, 1.0).item() == pytest.approx(0.8, abs=1e-6)
+    assert _risk(obs, on, humans_next, 1.0) == pytest.approx(0.8, abs=1e-6)
 
 
-def test_the_foresight_variant_adds_its_charge_to_the_planners_reward_estimate(pv):
+def test_foresight_charges_a_colliding_step_in_full_and_a_winning_one_nothing():
+    la = Lookahead()
+    obs, humans_next = _head_on()
+    humans_next[0, 0, H_PX] = 0.5                     # the human lunges 1 m: contact in the step
+    on = _action(0.0, 1.0)
+    plain, done = la.estimate_reward(obs, on, humans_next)
+    la.foresight_s, la.foresight_weight = 1.0, 2.0
+    charged, _ = la.estimate_reward(obs, on, humans_next)
+    assert bool(done) and (charged - plain).item() == pytest.approx(2.0 * -0.25, abs=1e-6)
+    obs[0, R_GOAL_DIST] = 0.4                         # the step now ends on the goal
+    obs[0, ROBOT_DIM + H_PX] = 3.0
+    humans_next[0, 0, H_PX] = 2.75
+    la.foresight_weight = 0.0
+    plain, won = la.estimate_reward(obs, on, humans_next)
+    la.foresight_weight = 2.0
+    assert bool(won) and torch.equal(la.estimate_reward(obs, on, humans_next)[0], plain)
+
+
+def test_the_foresight_variant_adds_its_charge_to_the_planners_reward_estimate():
     learner = load_robot_ref("hyp2nav-e128-corridor").learner
     obs = torch.zeros(1, learner.lookahead.wall_nodes * 7 + ROBOT_DIM + 5 * 6)
     head_on, humans_next = _head_on()
@@ -114,18 +137,23 @@ def test_the_foresight_variant_adds_its_charge_to_the_planners_reward_estimate(p
     humans_next[0, 1:, H_RADIUS_SUM] = 0.6
     stop = torch.tensor([0])
     plain, done = learner.lookahead.estimate_reward(obs, stop, humans_next)
-    pv.with_foresight(learner, 1.0, 2.0)
+    learner.set_planning_foresight(1.0, 2.0)
+    assert learner.planning_foresight == {"horizon_s": 1.0, "weight": 2.0}
     charged, done2 = learner.lookahead.estimate_reward(obs, stop, humans_next)
     assert torch.equal(done, done2) and not bool(done)
     assert (charged - plain).item() == pytest.approx(2.0 * -0.25 * 0.35, abs=1e-6)
+    with pytest.raises(ValueError, match="foresight horizon must be a finite number > 0"):
+        learner.set_planning_foresight(0.0, 1.0)
+    with pytest.raises(ValueError, match="foresight weight must be a finite number >= 0"):
+        learner.set_planning_foresight(1.0, -1.0)
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_time_to_contact_is_the_metrics_time_to_collision(pv, seed):
+def test_time_to_contact_is_the_metrics_time_to_collision(seed):
     rng = np.random.default_rng(seed)
     p, v = rng.normal(size=(500, 2)) * 2, rng.normal(size=(500, 2))
     reach = rng.uniform(0.3, 1.0, 500)
-    ours = pv.time_to_contact(torch.tensor(p), torch.tensor(v), torch.tensor(reach)).numpy()
+    ours = time_to_contact(torch.tensor(p), torch.tensor(v), torch.tensor(reach)).numpy()
     theirs = time_to_collision(p, v, reach)
     assert np.array_equal(np.isinf(ours), np.isinf(theirs))
     assert np.isinf(theirs).any() and (theirs == 0).any() and np.isfinite(theirs[theirs > 0]).any()
@@ -135,12 +163,25 @@ def test_time_to_contact_is_the_metrics_time_to_collision(pv, seed):
 @pytest.mark.parametrize("text, message", [
     ("width", "expected KIND=VALUE"), ("width=0", "1 … 81"), ("width=82", "1 … 81"),
     ("depth=2:10", "depth D needs D widths"), ("depth=1:100", "1 … 81"),
-    ("margin=-1:0.2", ">= 0"), ("breadth=3", "width, depth, margin or foresight"),
+    ("margin=-1:0.2", ">= 0"), ("breadth=3", "width, depth, margin, foresight or route"),
     ("width=x", "'width=x'"), ("foresight=0:1", "horizon must be finite and > 0"),
-    ("foresight=1:-2", "weight must be finite and >= 0")])
+    ("foresight=1:-2", "weight must be finite and >= 0"),
+    ("route=0:0.1", "route stall_s must be finite and > 0"),
+    ("route=5:-1", "route margin_m must be finite and >= 0")])
 def test_a_bad_variant_is_named(pv, text, message):
     with pytest.raises(ValueError, match=message):
         pv.parse_variant(text)
+
+
+def test_variants_combine_and_a_route_wraps_the_robot(pv):
+    from crowdnav_mz.agents.route import RouteRecovery
+    robot = pv.robot_for("hyp2nav-e128-corridor", "width=20+route=4:0.05")
+    assert isinstance(robot, RouteRecovery)
+    assert robot.config.stall_s == 4.0 and robot.config.margin_m == 0.05
+    assert robot.learner.train_config.planning_width == 20
+    assert not isinstance(pv.robot_for("hyp2nav-e128-corridor", "width=20"), RouteRecovery)
+    with pytest.raises(ValueError, match="each kind at most once"):
+        pv.parse_variants("width=3+width=5")
 
 
 def test_the_script_reports_each_variant_on_the_same_seeds(pv, tmp_path, capsys):
