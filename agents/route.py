@@ -20,6 +20,11 @@ among the actions the look-ahead (:class:`crowdnav_mz.agents.planning.Lookahead`
 robot's own state predictor) does not see colliding within the step and that keep at least
 ``contact_s`` seconds from contact with every human afterwards, both moving on at their
 velocities; with none such, the learned planner acts.
+
+With ``shield_s`` ``T > 0`` the robot is also shielded while its learned planner acts: where the
+planned action collides within the step or leaves less than ``T`` seconds to a contact with a
+human after it (the same test), and some action does not, it takes the safe action of highest
+Q instead (:meth:`RouteRecovery.shielded`). ``evaluate --route-recovery`` shields at 0.25 s.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ class RouteConfig:
     wall_margin_m: float = 0.05
     standing_mps: float = 0.2
     contact_s: float = 0.5
+    shield_s: float = 0.0
     cell_m: float = 0.05
     behind_m: float = 3.0
     side_m: float = 4.0
@@ -61,7 +67,7 @@ class RouteConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"route {name} must be finite and > 0, got {v!r}")
-        for name in ("margin_m", "wall_margin_m", "standing_mps", "contact_s"):
+        for name in ("margin_m", "wall_margin_m", "standing_mps", "contact_s", "shield_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"route {name} must be finite and >= 0, got {v!r}")
@@ -180,11 +186,13 @@ class RouteRecovery:
                     self.routed_seeds.append(self._seed)
                 self.route_steps += 1
                 return a
-        return int(self.robot.act(obs))
+        a = int(self.robot.act(obs))
+        return self.shielded(obs, a) if self.config.shield_s > 0 else a
 
-    def route_action(self, obs: np.ndarray) -> int | None:
-        """The route's action for ``obs`` (module docstring), ``None`` when no free route or no
-        safe action exists."""
+    def _unsafe(self, obs: np.ndarray, contact_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each action's end of step ``(81, 2)`` and whether it is unsafe ``(81,)``: the
+        look-ahead sees it colliding within the step, or it leaves less than ``contact_s`` s to
+        a contact with a human after it, both moving on at their velocities."""
         la = self.learner.lookahead
         with torch.inference_mode():
             x = torch.as_tensor(obs[None], dtype=torch.float32, device=self.learner.device)
@@ -194,15 +202,31 @@ class RouteRecovery:
             r, done = la.estimate_reward(xa, actions, humans_next)
             vel, _, p = la.displacement(xa, actions)
             reached = torch.hypot(xa[:, R_GOAL_DIST] - p[:, 0], p[:, 1]) < xa[:, R_RADIUS]
-            collides = done & ~reached
+            unsafe = done & ~reached
             humans = split_walls(xa, la.wall_nodes)[1]
             if humans.shape[1]:
                 tau = time_to_contact(humans_next[..., H_POS] - p[:, None, :],
                                       humans_next[..., H_VEL] - vel[:, None, :],
                                       humans[..., H_RADIUS_SUM]).amin(-1)
-                collides |= (tau < self.config.contact_s) & ~done
-        ends = p.cpu().numpy().astype(np.float64)
-        unsafe = collides.cpu().numpy()
+                unsafe |= (tau < contact_s) & ~done
+        return p.cpu().numpy().astype(np.float64), unsafe.cpu().numpy()
+
+    def shielded(self, obs: np.ndarray, action: int) -> int:
+        """``action``, or where it is unsafe at ``shield_s`` (:meth:`_unsafe`) and a safe one
+        exists, the safe action of highest Q."""
+        ends, unsafe = self._unsafe(obs, self.config.shield_s)
+        if not unsafe[action] or unsafe.all():
+            return action
+        with torch.inference_mode():
+            x = torch.as_tensor(obs[None], dtype=torch.float32, device=self.learner.device)
+            q = self.learner.q(x)[0].cpu().numpy()
+        return int(np.argmax(np.where(unsafe, -np.inf, q)))
+
+    def route_action(self, obs: np.ndarray) -> int | None:
+        """The route's action for ``obs`` (module docstring), ``None`` when no free route or no
+        safe action exists."""
+        la = self.learner.lookahead
+        ends, unsafe = self._unsafe(obs, self.config.contact_s)
         for margin in (self.config.margin_m, 0.0):       # a squeeze only where nothing wider
             field, xs, ys = route_field(obs, la.wall_nodes,
                                         dataclasses.replace(self.config, margin_m=margin))

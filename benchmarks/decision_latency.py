@@ -27,7 +27,8 @@ twin (the same model with ``wall_nodes``, default 6) on ``complex`` with the pil
 
 ``--recovery``: a shipped obstacle-aware robot (``--robot``) on 200 ``corridor`` observations,
 timed alternately in one run: its own decision (eager, batch of one), the decision with
-foresight (``evaluate --plan-foresight 0.5:2``), and one step of the route it follows when
+foresight (``evaluate --plan-foresight 0.5:2``), that decision shielded at 0.25 s
+(:meth:`crowdnav_mz.agents.route.RouteRecovery.shielded`), and one step of the route it follows when
 stalled (:meth:`crowdnav_mz.agents.route.RouteRecovery.route_action`, which plans the route
 afresh each step; ``evaluate --route-recovery``); the ratios are over the robot's own decision.
 """
@@ -137,13 +138,16 @@ def walls_main(a: argparse.Namespace) -> list[dict]:
 
 def recovery_main(a: argparse.Namespace) -> dict:
     """The ``--recovery`` record (module docstring)."""
-    from crowdnav_mz.agents.route import RouteRecovery
+    from crowdnav_mz.agents.route import RouteConfig, RouteRecovery
 
     obs = observations("corridor", 200)
     plain = load_robot(pretrained=a.robot)
     foresight = load_robot(pretrained=a.robot, plan_foresight=(0.5, 2.0))
-    route = RouteRecovery(load_robot(pretrained=a.robot, plan_foresight=(0.5, 2.0)))
-    fns = {"plain": plain.act, "foresight": foresight.act, "route_step": route.route_action}
+    route = RouteRecovery(load_robot(pretrained=a.robot, plan_foresight=(0.5, 2.0)),
+                          RouteConfig(shield_s=0.25))
+    fns = {"plain": plain.act, "foresight": foresight.act,
+           "shielded": lambda o: route.shielded(o, foresight.act(o)),
+           "route_step": route.route_action}
     times = {k: [] for k in fns}
     for _ in range(4):                              # alternate, so all see the same machine load
         for k, fn in fns.items():
@@ -152,6 +156,7 @@ def recovery_main(a: argparse.Namespace) -> dict:
     rec = {"benchmark": "decision_latency_recovery", "robot": a.robot, "scenario": "corridor",
            **{f"{k}_median_ms": 1e3 * v for k, v in med.items()},
            "foresight_over_plain": med["foresight"] / med["plain"],
+           "shielded_over_plain": med["shielded"] / med["plain"],
            "route_step_over_plain": med["route_step"] / med["plain"],
            "threads": a.threads, "machine": platform.processor() or platform.machine()}
     print(json.dumps(rec), flush=True)

@@ -28,11 +28,13 @@ the robot was stuck (it ended within 0.5 m of where it was 10 s before), as JSON
   collision reward on top (``evaluate --plan-foresight H:W``). A one-step look-ahead sees a
   human walking at a standing or wall-bound robot only once the contact is inside the step;
   this sees it up to ``H`` s ahead. Walls are charged as before, within the step only;
-* ``route=S:M``: the robot wrapped in :class:`crowdnav_mz.agents.route.RouteRecovery`: once
-  its distance to the goal has fallen by less than 0.3 m in ``S`` s, it follows a shortest
+* ``route=S:M[:T]``: the robot wrapped in :class:`crowdnav_mz.agents.route.RouteRecovery`:
+  once its distance to the goal has fallen by less than 0.3 m in ``S`` s, it follows a shortest
   route round the walls and the humans, ``M`` m clear of standing ones (a squeeze without the
   margin where nothing wider is free), until it is 1 m closer to the goal (``routed_seeds``:
-  the episodes in which the route acted). It plays episodes one by one.
+  the episodes in which the route acted); with ``T``, its planner's action is swapped for the
+  safe one of highest Q where it would leave under ``T`` s to a contact with a human (the
+  shield). It plays episodes one by one.
 
 Variants combine with ``+`` (``foresight=0.5:2+route=5:0.1``), each kind once.
 
@@ -96,10 +98,11 @@ def parse_variant(text: str) -> tuple[str, tuple]:
                 raise ValueError("the weight must be finite and >= 0")
             return kind, (horizon, weight)
         if kind == "route":
-            st, _, m = value.partition(":")
-            stall, margin = float(st), float(m)
-            RouteConfig(stall_s=stall, margin_m=margin)       # its own checks, named
-            return kind, (stall, margin)
+            parts = [float(x) for x in value.split(":")]
+            if len(parts) not in (2, 3):
+                raise ValueError("route=S:M or route=S:M:T")
+            route_config(parts)                                # its own checks, named
+            return kind, tuple(parts)
         raise ValueError("the kind must be width, depth, margin, foresight or route")
     except ValueError as e:
         raise ValueError(f"planner variant {text!r}: {e}") from None
@@ -130,6 +133,11 @@ def plan_depth(learner, obs: torch.Tensor, widths: tuple[int, ...]) -> torch.Ten
         return top.gather(1, score.argmax(-1)[:, None]).squeeze(1)
 
 
+def route_config(values) -> RouteConfig:
+    """The route variant's ``S:M[:T]`` as a :class:`crowdnav_mz.agents.route.RouteConfig`."""
+    return RouteConfig(**dict(zip(("stall_s", "margin_m", "shield_s"), values)))
+
+
 def parse_variants(text: str) -> list[tuple[str, tuple]]:
     """A variant or several joined by ``+`` (``foresight=0.5:2+route=5:0.1``), each as
     :func:`parse_variant` reads it; a kind may appear once."""
@@ -157,7 +165,7 @@ def robot_with(ref: str, kinds, values):
     route = None
     for kind, v in zip(kinds, values):
         if kind == "route":
-            route = RouteConfig(stall_s=v[0], margin_m=v[1])
+            route = route_config(v)
         else:
             _apply(robot.learner, kind, v)
     return robot if route is None else RouteRecovery(robot, route)

@@ -36,6 +36,15 @@ the trained reward's (1 within 0.2 m in every shipped scenario), so it ranks clo
 environment's reward — and so the reported return — are unchanged; the summary records the
 margin (``planning_discomfort``). With ``--paper-tables`` it applies to every trained robot.
 
+``--plan-foresight H:W`` makes a trained robot's look-ahead also charge the risk of a contact up
+to H s after each step, at most W times the collision reward
+(:meth:`crowdnav_mz.agents.d3qn.D3QNLearner.set_planning_foresight`; ``planning_foresight`` in
+the summary). ``--route-recovery [S:M[:T]]`` (default ``5:0.1:0.25``) wraps a trained robot in
+:class:`crowdnav_mz.agents.route.RouteRecovery`: stalled for S s, it follows a shortest route
+round the walls and the humans, M m clear of standing ones; and an action of its planner that
+would leave under T s to a contact with a human is swapped for the safe one of highest Q
+(``route_recovery`` in the summary). Such a robot plays one episode at a time.
+
 ``--humans learned`` is the crowd model trained by ``python -m crowdnav_mz.train_humans`` that
 ships with the suite; ``--humans-checkpoint PATH`` swaps in another ``train_humans`` checkpoint.
 ``--humans orca,social_force,…`` (comma-separated) evaluates the same robot against each crowd
@@ -143,11 +152,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="a trained robot's planner also charges the risk of a contact up to H s"
                         " after each step, at most W times the collision reward (the robot and"
                         " the humans moving on at their velocities); off by default")
-    p.add_argument("--route-recovery", nargs="?", const="5:0.1", default=None, metavar="S:M",
+    p.add_argument("--route-recovery", nargs="?", const="5:0.1:0.25", default=None,
+                   metavar="S:M[:T]",
                    help="a trained robot that has gained less than 0.3 m on its goal in S s (default"
                         " 5) follows a shortest route round the walls and the humans, M m"
-                        " (default 0.1) clear of standing ones, until it is 1 m closer; it then"
-                        " plays one episode at a time")
+                        " (default 0.1) clear of standing ones, until it is 1 m closer; and where"
+                        " its planner's action would leave under T s (default 0.25; 0: off) to a"
+                        " contact with a human after the step, it takes the safe action of highest"
+                        " Q instead; it then plays one episode at a time")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.first_seed < 0:
@@ -193,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (math.isfinite(value) and value >= 0):
             p.error(f"{flag} must be a finite number >= 0, got {value}")
     args.plan_foresight = _pair(p, "--plan-foresight", args.plan_foresight)
-    args.route_recovery = _pair(p, "--route-recovery", args.route_recovery)
+    args.route_recovery = _pair(p, "--route-recovery", args.route_recovery, (2, 3))
     for flag, value in (("--plan-foresight", args.plan_foresight),
                         ("--route-recovery", args.route_recovery)):
         if value is not None and not (args.checkpoint or args.pretrained):
@@ -205,8 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         from crowdnav_mz.agents.route import RouteConfig
 
         try:
-            args.route_recovery = RouteConfig(stall_s=args.route_recovery[0],
-                                              margin_m=args.route_recovery[1])
+            args.route_recovery = RouteConfig(**dict(zip(("stall_s", "margin_m", "shield_s"),
+                                                         args.route_recovery)))
         except ValueError as exc:
             p.error(f"--route-recovery: {exc}")
     if args.ray is None:
@@ -219,18 +231,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _pair(p: argparse.ArgumentParser, flag: str, text: str | None) -> tuple[float, float] | None:
-    """``A:B`` as two finite numbers (``None`` stays ``None``); a parser error names the flag."""
+def _pair(p: argparse.ArgumentParser, flag: str, text: str | None,
+          counts: tuple[int, ...] = (2,)) -> tuple[float, ...] | None:
+    """``A:B`` (or as many numbers as ``counts`` allows) as finite numbers (``None`` stays
+    ``None``); a parser error names the flag."""
     if text is None:
         return None
-    a, sep, b = text.partition(":")
     try:
-        pair = (float(a), float(b))
+        values = tuple(float(x) for x in text.split(":"))
     except ValueError:
-        pair = None
-    if not sep or pair is None or not all(math.isfinite(x) for x in pair):
-        p.error(f"{flag} takes two numbers as A:B (for instance 0.5:2), got {text!r}")
-    return pair
+        values = ()
+    if len(values) not in counts or not all(math.isfinite(x) for x in values):
+        form = "A:B" if counts == (2,) else "A:B or A:B:C"
+        p.error(f"{flag} takes {' or '.join(map(str, counts))} numbers as {form}, got {text!r}")
+    return values
 
 
 def _main(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:

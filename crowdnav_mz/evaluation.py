@@ -580,7 +580,9 @@ def format_summary(s: dict[str, Any]) -> str:
            f" weight {s['planning_foresight']['weight']:g}"] if s.get("planning_foresight") else []),
         *([f"  route recovery after {s['route_recovery']['stall_s']:g} s without"
            f" {s['route_recovery']['stall_progress_m']:g} m of progress,"
-           f" {s['route_recovery']['margin_m']:g} m clear of standing humans"]
+           f" {s['route_recovery']['margin_m']:g} m clear of standing humans"
+           + (f", shield {s['route_recovery']['shield_s']:g} s" if s['route_recovery'].get('shield_s')
+              else "")]
           if s.get("route_recovery") else []),
         f"  success        {rate('success')}",
         f"  collision      {rate('collision')}",

@@ -167,7 +167,8 @@ def test_time_to_contact_is_the_metrics_time_to_collision(seed):
     ("width=x", "'width=x'"), ("foresight=0:1", "horizon must be finite and > 0"),
     ("foresight=1:-2", "weight must be finite and >= 0"),
     ("route=0:0.1", "route stall_s must be finite and > 0"),
-    ("route=5:-1", "route margin_m must be finite and >= 0")])
+    ("route=5:-1", "route margin_m must be finite and >= 0"),
+    ("route=5", "route=S:M or route=S:M:T"), ("route=5:0.1:-1", "route shield_s must be")])
 def test_a_bad_variant_is_named(pv, text, message):
     with pytest.raises(ValueError, match=message):
         pv.parse_variant(text)
@@ -178,6 +179,8 @@ def test_variants_combine_and_a_route_wraps_the_robot(pv):
     robot = pv.robot_for("hyp2nav-e128-corridor", "width=20+route=4:0.05")
     assert isinstance(robot, RouteRecovery)
     assert robot.config.stall_s == 4.0 and robot.config.margin_m == 0.05
+    assert robot.config.shield_s == 0.0
+    assert pv.robot_for("hyp2nav-e128-corridor", "route=5:0.1:0.25").config.shield_s == 0.25
     assert robot.learner.train_config.planning_width == 20
     assert not isinstance(pv.robot_for("hyp2nav-e128-corridor", "width=20"), RouteRecovery)
     with pytest.raises(ValueError, match="each kind at most once"):

@@ -120,6 +120,28 @@ def test_a_stalled_robot_takes_the_route_and_hands_back_once_it_has_gained(corri
     assert robot.route_steps == 0 and robot.routed_seeds == [7]
 
 
+def test_the_shield_swaps_an_action_that_leaves_too_little_time_for_a_safe_one(corridor_robot):
+    from crowdnav_mz.agents.planning import time_to_contact
+
+    robot = RouteRecovery(corridor_robot, RouteConfig(shield_s=0.25))
+    la = robot.learner.lookahead
+    obs = corridor_obs([(0.9, 0.0, -1.0)])          # a human 0.3 m clear, walking at the robot
+    stop = 0
+    ends, unsafe = robot._unsafe(obs, 0.25)
+    assert unsafe[stop] and not unsafe.all()
+    a = robot.shielded(obs, stop)
+    assert a != stop and not unsafe[a]
+    # the action taken leaves at least 0.25 s to contact once the step is over
+    x = torch.as_tensor(obs[None])
+    vel, _, p = la.displacement(x, torch.tensor([a]))
+    with torch.inference_mode():
+        hn = robot.learner.predictor(x)
+    tau = time_to_contact(hn[0, 0, :2] - p[0], hn[0, 0, 2:4] - vel[0], torch.tensor(0.6))
+    assert float(tau) >= 0.25
+    assert robot.shielded(obs, a) == a               # a safe action is kept
+    assert robot.shielded(corridor_obs([]), stop) == stop
+
+
 def test_the_route_robot_plays_one_observation_at_a_time(corridor_robot):
     robot = RouteRecovery(corridor_robot)
     assert robot.acts_on_batches is False
@@ -140,16 +162,17 @@ def test_evaluate_cli_plays_a_trained_robot_with_foresight_and_the_route(tmp_pat
     s = json.loads(j.read_text())["summary"]
     assert s["planning_foresight"] == {"horizon_s": 0.5, "weight": 2.0}
     assert s["route_recovery"]["stall_s"] == 5.0 and s["route_recovery"]["margin_m"] == 0.1
+    assert s["route_recovery"]["shield_s"] == 0.25 and "shield 0.25 s" in out
     for argv, message in (
             (["--robot", "orca", "--route-recovery"], "--route-recovery applies to a trained robot"),
             (["--robot", "orca", "--plan-foresight", "0.5:2"],
              "--plan-foresight applies to a trained robot"),
             (["--pretrained", "hyp2nav-e128-corridor", "--route-recovery", "5"],
-             "--route-recovery takes two numbers as A:B"),
+             "--route-recovery takes 2 or 3 numbers as A:B or A:B:C"),
             (["--pretrained", "hyp2nav-e128-corridor", "--route-recovery", "0:0.1"],
              "--route-recovery: route stall_s must be finite and > 0"),
             (["--pretrained", "hyp2nav-e128-corridor", "--plan-foresight", "0.5:nan"],
-             "--plan-foresight takes two numbers as A:B"),
+             "--plan-foresight takes 2 numbers as A:B"),
             (["--pretrained", "hyp2nav-e128-corridor", "--route-recovery", "--compile"],
              "leave out --compile")):
         with pytest.raises(SystemExit):
