@@ -253,14 +253,22 @@ class Lookahead:
             reward = reward + self.foresight_weight * w.collision * risk
         return reward, collision | success
 
-    def foresight_risk(self, obs: Tensor, action: Tensor, humans_next: Tensor) -> Tensor:
-        """``max over humans of clamp(1 − τ/H, 0, 1)`` ``(B,)``, ``H`` = :attr:`foresight_s`:
-        ``τ`` the time after the step until the robot, moving on at the action's velocity, and
-        a human, moving on at its velocity in ``humans_next``, first touch (0 without humans)."""
+    def contact_after_step(self, obs: Tensor, action: Tensor, humans_next: Tensor) -> Tensor:
+        """The time ``(B,)`` after the step until the robot, moving on at the action's velocity,
+        first touches a human moving on at its velocity in ``humans_next`` (``inf`` without
+        humans or contact)."""
         vel, _, p = self.displacement(obs, action)
         humans = split_walls(obs, self.wall_nodes)[1]
-        if not humans.shape[1] or self.foresight_s <= 0:
+        if not humans.shape[1]:
+            return torch.full((obs.shape[0],), float("inf"), device=obs.device)
+        return time_to_contact(humans_next[..., H_POS] - p[:, None, :],
+                               humans_next[..., H_VEL] - vel[:, None, :],
+                               humans[..., H_RADIUS_SUM]).amin(-1)
+
+    def foresight_risk(self, obs: Tensor, action: Tensor, humans_next: Tensor) -> Tensor:
+        """``clamp(1 − τ/H, 0, 1)`` ``(B,)``, ``H`` = :attr:`foresight_s`, ``τ`` the
+        :meth:`contact_after_step` (0 without humans or with ``H = 0``)."""
+        if self.foresight_s <= 0:
             return torch.zeros(obs.shape[0], device=obs.device)
-        tau = time_to_contact(humans_next[..., H_POS] - p[:, None, :],
-                              humans_next[..., H_VEL] - vel[:, None, :], humans[..., H_RADIUS_SUM])
-        return torch.clamp(1 - tau / self.foresight_s, 0.0, 1.0).amax(-1)
+        tau = self.contact_after_step(obs, action, humans_next)
+        return torch.clamp(1 - tau / self.foresight_s, 0.0, 1.0)

@@ -39,7 +39,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from crowdnav_mz.agents.networks import split_walls
-from crowdnav_mz.agents.planning import time_to_contact, wall_segments
+from crowdnav_mz.agents.planning import wall_segments
 from crowdnav_mz.spaces import (H_POS, H_RADIUS_SUM, H_VEL, N_ACTIONS, R_GOAL_DIST, R_RADIUS,
                                 W_MASK)
 
@@ -200,15 +200,10 @@ class RouteRecovery:
             xa = x.repeat(N_ACTIONS, 1)
             actions = torch.arange(N_ACTIONS, device=x.device)
             r, done = la.estimate_reward(xa, actions, humans_next)
-            vel, _, p = la.displacement(xa, actions)
+            _, _, p = la.displacement(xa, actions)
             reached = torch.hypot(xa[:, R_GOAL_DIST] - p[:, 0], p[:, 1]) < xa[:, R_RADIUS]
-            unsafe = done & ~reached
-            humans = split_walls(xa, la.wall_nodes)[1]
-            if humans.shape[1]:
-                tau = time_to_contact(humans_next[..., H_POS] - p[:, None, :],
-                                      humans_next[..., H_VEL] - vel[:, None, :],
-                                      humans[..., H_RADIUS_SUM]).amin(-1)
-                unsafe |= (tau < contact_s) & ~done
+            tau = la.contact_after_step(xa, actions, humans_next)
+            unsafe = (done & ~reached) | ((tau < contact_s) & ~done)
         return p.cpu().numpy().astype(np.float64), unsafe.cpu().numpy()
 
     def shielded(self, obs: np.ndarray, action: int) -> int:

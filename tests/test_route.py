@@ -93,7 +93,7 @@ def test_the_routes_action_steps_round_a_standing_human_without_contact(corridor
     end = p[0].numpy()
     assert np.hypot(end[0] - 0.75, end[1]) > 0.6          # no contact at the step's end
     f, xs, ys = route_field(obs, N_WALLS)
-    assert at(f, xs, ys, *end) < at(f, xs, ys, 0.0, 0.0) or math.isinf(at(f, xs, ys, 0.0, 0.0))
+    assert at(f, xs, ys, *end) < at(f, xs, ys, 0.0, 0.0) < math.inf
     assert abs(end[1]) > 0.01                              # it steps sideways, not on
 
 
